@@ -1,0 +1,1 @@
+"""cov2pose.data"""
