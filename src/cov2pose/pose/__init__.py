@@ -1,1 +1,61 @@
-"""cov2pose.pose"""
+"""cov2pose.pose: rotation representations, the Cholesky pose codec (eq. 9), the Euler SPD(3) variant,
+the pose loss (eq. 10), ablation and symmetry-pilot losses, and translation normalisation.
+
+Conventions: rotations act on column vectors (x' = R x + t); the 6D representation is the first two
+columns of R; quaternions are scalar-first (w, x, y, z); all functions take arbitrary batch dims.
+"""
+
+from .cholesky_codec import cholesky_factor_to_pose, decode_pose, encode_pose, pose_to_cholesky_factor
+from .euler_codec import (
+    decode_pose_euler,
+    encode_pose_euler,
+    euler_pose_to_cholesky_factor,
+    euler_to_rotation,
+    rotation_to_euler,
+    wrap_angles,
+)
+from .losses import PoseLoss, log_tangent_loss, orthonormality_regularizer, pose_loss, translation_error
+from .normalize import TranslationNormalizer
+from .rotation import (
+    geodesic_distance,
+    quaternion_to_rotation,
+    random_rotation,
+    rotation_from_6d,
+    rotation_from_axis_angle,
+    rotation_to_6d,
+    rotation_to_axis_angle,
+    rotation_to_quaternion,
+    skew,
+)
+from .symmetry import point_matching_loss, symmetric_rotation_loss, transform_points
+
+__all__ = [
+    "PoseLoss",
+    "TranslationNormalizer",
+    "cholesky_factor_to_pose",
+    "decode_pose",
+    "decode_pose_euler",
+    "encode_pose",
+    "encode_pose_euler",
+    "euler_pose_to_cholesky_factor",
+    "euler_to_rotation",
+    "geodesic_distance",
+    "log_tangent_loss",
+    "orthonormality_regularizer",
+    "point_matching_loss",
+    "pose_loss",
+    "pose_to_cholesky_factor",
+    "quaternion_to_rotation",
+    "random_rotation",
+    "rotation_from_6d",
+    "rotation_from_axis_angle",
+    "rotation_to_6d",
+    "rotation_to_axis_angle",
+    "rotation_to_euler",
+    "rotation_to_quaternion",
+    "skew",
+    "symmetric_rotation_loss",
+    "transform_points",
+    "translation_error",
+    "wrap_angles",
+]

@@ -1,0 +1,77 @@
+"""Losses of the symmetry pilot study (supplementary, "Pilot study on symmetry handling").
+
+Both need information Cov2Pose does not otherwise use (model points, symmetry annotations); they are here
+to reproduce that pilot, not as the default training loss.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from ._checks import check_trailing_shape
+from .rotation import geodesic_distance
+
+
+def transform_points(R: torch.Tensor, t: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+    """x' = R x + t for (..., P, 3) points under (..., 3, 3), (..., 3) poses -> (..., P, 3)."""
+    check_trailing_shape(R, (3, 3), "R")
+    check_trailing_shape(t, (3,), "t")
+    check_trailing_shape(points, (3,), "points")
+    if points.ndim < 2:
+        raise ValueError(f"points: expected shape (..., P, 3), got {tuple(points.shape)}")
+    return points @ R.transpose(-1, -2) + t[..., None, :]
+
+
+def point_matching_loss(
+    R: torch.Tensor,
+    t: torch.Tensor,
+    R_gt: torch.Tensor,
+    t_gt: torch.Tensor,
+    points: torch.Tensor,
+    symmetric: bool = False,
+) -> torch.Tensor:
+    """Point-based pose loss, mean over points and batch.
+
+    ``symmetric=False``: ADD-style mean distance between corresponding transformed points.
+    ``symmetric=True``: ADD-S-style; for each ground-truth-transformed point the distance to the NEAREST
+    predicted point (as in bop_toolkit's ``adi``), so any pose that maps the point set onto itself costs 0.
+
+    Args:
+        R, t: (..., 3, 3), (..., 3) predicted pose.
+        R_gt, t_gt: (..., 3, 3), (..., 3) ground-truth pose.
+        points: (P, 3) model points shared by the batch, or (..., P, 3) per batch element.
+        symmetric: choose ADD-S instead of ADD.
+
+    Returns:
+        scalar tensor (in the units of ``points`` / ``t``).
+    """
+    pred = transform_points(R, t, points)
+    gt = transform_points(R_gt, t_gt, points)
+    if symmetric:
+        pred, gt = torch.broadcast_tensors(pred, gt)
+        dist = torch.cdist(gt, pred).min(dim=-1).values
+    else:
+        dist = torch.linalg.vector_norm(pred - gt, dim=-1)
+    return dist.mean()
+
+
+def symmetric_rotation_loss(R: torch.Tensor, R_gt: torch.Tensor, symmetries: torch.Tensor) -> torch.Tensor:
+    """Symmetry-aware rotation loss (GDR-Net style): min_k geodesic(R, R_gt S_k), mean over the batch.
+
+    Args:
+        R: (..., 3, 3) predicted rotation.
+        R_gt: (..., 3, 3) ground-truth rotation.
+        symmetries: (K, 3, 3) discrete symmetry rotations of the object (model frame). The identity is
+            always included as well (so K = 0 gives the plain geodesic loss).
+
+    Returns:
+        scalar tensor (radians).
+    """
+    check_trailing_shape(R, (3, 3), "R")
+    check_trailing_shape(R_gt, (3, 3), "R_gt")
+    check_trailing_shape(symmetries, (3, 3), "symmetries")
+    if symmetries.ndim != 3:
+        raise ValueError(f"symmetries: expected shape (K, 3, 3), got {tuple(symmetries.shape)}")
+    eye = torch.eye(3, dtype=symmetries.dtype, device=symmetries.device)[None]
+    candidates = R_gt[..., None, :, :] @ torch.cat((eye, symmetries), dim=0)  # (..., K+1, 3, 3)
+    return geodesic_distance(R[..., None, :, :], candidates).min(dim=-1).values.mean()
