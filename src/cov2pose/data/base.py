@@ -1,0 +1,154 @@
+"""What every cov2pose Dataset shares: lazy image reading, the sample dict, skipping unreadable images.
+
+Sample layout (see the project's shared contract)::
+
+    image       uint8 (H0, W0, 3) numpy array, or what the transform makes of it (float32 tensor (3, H, W))
+    R, t, K     float32 (3, 3), (3,), (3, 3); K is the intrinsics of the ORIGINAL image
+    mask        visible mask (H0, W0) uint8 in {0, 1}, or None
+    scene_id, im_id, obj_id   int
+    image_path  str;  orig_size  (H0, W0)
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from torch.utils.data import Dataset
+
+
+class ImageReadError(OSError):
+    """An image file exists (or should) but cannot be decoded."""
+
+
+def read_rgb(path: str | os.PathLike) -> np.ndarray:
+    """Decode a png/jpg file into a uint8 (H, W, 3) array (grey images are replicated to 3 channels)."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: image file not found") from None
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+        raise ImageReadError(
+            f"{path}: cannot decode the image ({exc}); expected a readable png or jpg"
+        ) from exc
+
+
+def read_mask(path: str | os.PathLike) -> np.ndarray:
+    """A BOP mask png (0/255) as a uint8 (H, W) array in {0, 1}."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            return (np.asarray(im.convert("L")) > 0).astype(np.uint8)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: mask file not found") from None
+    except OSError as exc:
+        raise ImageReadError(f"{path}: cannot decode the mask ({exc}); expected a readable png") from exc
+
+
+def image_header_ok(path: str | os.PathLike) -> bool:
+    """Cheap validity check (header only, no decoding) used when a dataset is built with skip_bad."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            im.verify()
+        return True
+    except Exception:
+        return False
+
+
+class PoseSampleDataset(Dataset):
+    """Base class: subclasses fill ``self._records`` and implement ``_load(record) -> sample dict``.
+
+    With ``skip_bad=True`` images that fail a header check are dropped at construction and images that fail to
+    decode later are replaced by the next readable record; both are counted in ``num_skipped`` and listed in
+    ``skipped_paths`` (counted in the process that met them: DataLoader workers keep their own counts).
+    Without it an unreadable image raises :class:`ImageReadError` naming the file.
+    """
+
+    def __init__(self, transform: Callable[[dict], dict] | None = None, skip_bad: bool = False):
+        self.transform = transform
+        self.skip_bad = bool(skip_bad)
+        self.skipped_paths: list[str] = []
+        self._records: list = []
+
+    @property
+    def num_skipped(self) -> int:
+        return len(self.skipped_paths)
+
+    def __len__(self) -> int:
+        return len(self._records)
+
+    def _record_path(self, record) -> str:
+        raise NotImplementedError
+
+    def _load(self, record) -> dict:
+        raise NotImplementedError
+
+    def _drop_unreadable(self) -> None:
+        """Header-check every distinct image once and drop the records of those that fail."""
+        verdict: dict[str, bool] = {}
+        kept = []
+        for record in self._records:
+            path = self._record_path(record)
+            if path not in verdict:
+                verdict[path] = image_header_ok(path)
+                if not verdict[path]:
+                    self.skipped_paths.append(path)
+            if verdict[path]:
+                kept.append(record)
+        self._records = kept
+
+    def __getitem__(self, index: int) -> dict:
+        n = len(self._records)
+        if not -n <= index < n:
+            raise IndexError(f"index {index} out of range for a dataset of {n} samples")
+        index %= n
+        for attempt in range(n):
+            record = self._records[(index + attempt) % n]
+            try:
+                sample = self._load(record)
+            except (ImageReadError, FileNotFoundError):
+                if not self.skip_bad:
+                    raise
+                path = self._record_path(record)
+                if path not in self.skipped_paths:
+                    self.skipped_paths.append(path)
+                continue
+            return self.transform(sample) if self.transform is not None else sample
+        raise ImageReadError(f"none of the {n} images of this dataset could be read (skip_bad=True)")
+
+
+def pose_sample(
+    image: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    K: np.ndarray,
+    mask: np.ndarray | None,
+    scene_id: int,
+    im_id: int,
+    obj_id: int,
+    image_path: str | Path,
+    **extra,
+) -> dict:
+    """Assemble the shared sample dict with the contract's dtypes."""
+    sample = {
+        "image": image,
+        "R": np.asarray(R, dtype=np.float32).reshape(3, 3),
+        "t": np.asarray(t, dtype=np.float32).reshape(3),
+        "K": np.asarray(K, dtype=np.float32).reshape(3, 3),
+        "mask": mask,
+        "scene_id": int(scene_id),
+        "im_id": int(im_id),
+        "obj_id": int(obj_id),
+        "image_path": str(image_path),
+        "orig_size": (int(image.shape[0]), int(image.shape[1])),
+    }
+    sample.update(extra)
+    return sample

@@ -1,0 +1,258 @@
+"""Readers for the files of a BOP dataset (bop_toolkit ``docs/bop_datasets_format.md``), without torch.
+
+Layout read here::
+
+    ROOT/models[_eval]/models_info.json, obj_XXXXXX.ply
+    ROOT/test_targets_bop19.json
+    ROOT/SPLIT/SCENE/scene_gt.json, scene_camera.json, scene_gt_info.json, rgb|gray/IM.png|jpg,
+                     mask/IM_GT.png, mask_visib/IM_GT.png, [depth/IM.png]
+
+Units are BOP's: millimetres; rotations are object-to-camera (``x_cam = R x_obj + t``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg")
+
+
+class BOPFormatError(ValueError):
+    """A BOP file exists but does not hold what the format prescribes (a key, a shape, matching ids)."""
+
+
+def load_json(path: str | os.PathLike, expected: str):
+    """Parse a JSON file; a missing or malformed file raises an error naming ``path`` and ``expected``."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found; expected {expected}")
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise BOPFormatError(f"{path}: not valid JSON ({exc}); expected {expected}") from exc
+
+
+def _int_keyed(content, path: Path, expected: str) -> dict[int, object]:
+    if not isinstance(content, dict):
+        raise BOPFormatError(f"{path}: expected a JSON object ({expected}), got {type(content).__name__}")
+    out = {}
+    for key, value in content.items():
+        try:
+            out[int(key)] = value
+        except ValueError:
+            raise BOPFormatError(f"{path}: key {key!r} is not an integer id; expected {expected}") from None
+    return out
+
+
+def _numbers(entry: dict, key: str, count: int, path: Path, where: str, meaning: str) -> np.ndarray:
+    if not isinstance(entry, dict) or key not in entry:
+        raise BOPFormatError(f"{path}: {where}: missing key '{key}' (expected {count} numbers: {meaning})")
+    try:
+        values = np.asarray(entry[key], dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise BOPFormatError(
+            f"{path}: {where}: '{key}' is not numeric (expected {count} numbers: {meaning})"
+        ) from None
+    if values.size != count or not np.all(np.isfinite(values)):
+        raise BOPFormatError(
+            f"{path}: {where}: '{key}' has {values.size} values"
+            f"{'' if np.all(np.isfinite(values)) else ' (non-finite)'}"
+            f", expected {count} finite numbers: {meaning}"
+        )
+    return values
+
+
+# ---------------------------------------------------------------- models
+
+
+def find_models_dir(root: str | os.PathLike, prefer_eval: bool = False) -> Path:
+    """``ROOT/models`` or ``ROOT/models_eval`` (the latter first when ``prefer_eval``), whichever exists."""
+    root = Path(root)
+    names = ("models_eval", "models") if prefer_eval else ("models", "models_eval")
+    for name in names:
+        if (root / name).is_dir():
+            return root / name
+    raise FileNotFoundError(f"{root}: no models/ or models_eval/ folder; expected a BOP dataset root")
+
+
+def load_models_info(root: str | os.PathLike, models_dir: str | os.PathLike | None = None) -> dict[int, dict]:
+    """``models_info.json`` as ``{obj_id: info}``; every entry must have a positive ``diameter`` (mm).
+
+    ``models_dir`` overrides the folder (default: ``ROOT/models``, else ``ROOT/models_eval``).
+    """
+    folder = Path(models_dir) if models_dir is not None else find_models_dir(root)
+    path = folder / "models_info.json"
+    expected = "{obj_id: {diameter, min_x.., size_x.., [symmetries_discrete], [symmetries_continuous]}}"
+    info = _int_keyed(load_json(path, expected), path, expected)
+    for obj_id, entry in info.items():
+        diameter = entry.get("diameter") if isinstance(entry, dict) else None
+        if not isinstance(diameter, (int, float)) or not np.isfinite(diameter) or diameter <= 0:
+            raise BOPFormatError(
+                f"{path}: object {obj_id}: expected a positive number 'diameter' (mm), got {diameter!r}"
+            )
+    return info
+
+
+def load_model_points(
+    root: str | os.PathLike, obj_id: int, models_dir: str | os.PathLike | None = None
+) -> np.ndarray:
+    """Vertices of ``obj_XXXXXX.ply`` as a (P, 3) float64 array in mm.
+
+    Defaults to ``models_eval`` (bop_toolkit computes pose errors on those resampled models), else ``models``.
+    """
+    import trimesh  # heavy: only when a model is actually read
+
+    folder = Path(models_dir) if models_dir is not None else find_models_dir(root, prefer_eval=True)
+    path = folder / f"obj_{int(obj_id):06d}.ply"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found; expected the PLY model of object {obj_id}")
+    try:
+        geometry = trimesh.load(path, process=False, force="mesh")
+        points = np.asarray(geometry.vertices, dtype=np.float64)
+    except Exception as exc:  # trimesh raises many types for broken files
+        raise BOPFormatError(f"{path}: cannot read PLY vertices ({exc})") from exc
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise BOPFormatError(f"{path}: expected at least one 3D vertex, got an array of shape {points.shape}")
+    return points
+
+
+# ---------------------------------------------------------------- test targets
+
+
+def load_test_targets(
+    root: str | os.PathLike, filename: str = "test_targets_bop19.json"
+) -> dict[tuple[int, int], dict[int, int]]:
+    """BOP19 targets as ``{(scene_id, im_id): {obj_id: inst_count}}``."""
+    path = Path(root) / filename
+    expected = "a list of {scene_id, im_id, obj_id, inst_count}"
+    content = load_json(path, expected)
+    if not isinstance(content, list):
+        raise BOPFormatError(f"{path}: expected {expected}, got {type(content).__name__}")
+    targets: dict[tuple[int, int], dict[int, int]] = {}
+    for i, entry in enumerate(content):
+        try:
+            key = (int(entry["scene_id"]), int(entry["im_id"]))
+            targets.setdefault(key, {})[int(entry["obj_id"])] = int(entry["inst_count"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BOPFormatError(f"{path}: entry {i}: {exc!r}; expected {expected}") from None
+    return targets
+
+
+# ---------------------------------------------------------------- scenes
+
+
+@dataclass(frozen=True)
+class GTInstance:
+    """One annotated object instance of one image (``gt_id`` = its index in scene_gt.json's list)."""
+
+    im_id: int
+    gt_id: int
+    obj_id: int
+    R: np.ndarray  # (3, 3) float64 object-to-camera
+    t: np.ndarray  # (3,) float64 mm
+    visib_fract: float
+
+
+@dataclass
+class Scene:
+    """The three annotation files of one scene, checked against each other."""
+
+    scene_dir: Path
+    scene_id: int
+    cam_K: dict[int, np.ndarray]  # im_id -> (3, 3)
+    instances: list[GTInstance] = field(default_factory=list)
+    _images: dict[int, Path] | None = field(default=None, repr=False)
+
+    def image_path(self, im_id: int) -> Path | None:
+        """``rgb/`` (or ``gray/``) image of ``im_id`` with any of the BOP extensions, or None if absent."""
+        if self._images is None:
+            # one directory listing per scene instead of a stat per image and extension
+            self._images = {}
+            for sub in ("gray", "rgb"):  # rgb listed last so it wins when both exist
+                folder = self.scene_dir / sub
+                if folder.is_dir():
+                    for p in folder.iterdir():
+                        if p.suffix.lower() in IMAGE_EXTENSIONS and p.stem.isdigit():
+                            self._images[int(p.stem)] = p
+        return self._images.get(int(im_id))
+
+    def mask_visib_path(self, im_id: int, gt_id: int) -> Path:
+        return self.scene_dir / "mask_visib" / f"{im_id:06d}_{gt_id:06d}.png"
+
+
+def list_scene_ids(split_dir: str | os.PathLike) -> list[int]:
+    """Sorted integer names of the scene folders of a split."""
+    split_dir = Path(split_dir)
+    if not split_dir.is_dir():
+        raise FileNotFoundError(
+            f"{split_dir}: split folder not found; expected SPLIT/SCENE_ID/ scene folders"
+        )
+    return sorted(int(p.name) for p in split_dir.iterdir() if p.is_dir() and p.name.isdigit())
+
+
+def load_scene(scene_dir: str | os.PathLike, obj_id: int | None = None) -> Scene:
+    """Read and cross-check ``scene_gt.json``, ``scene_camera.json`` and ``scene_gt_info.json``.
+
+    With ``obj_id`` only that object's instances are parsed into :class:`GTInstance` (the others are only
+    checked for an ``obj_id``), which keeps large pbr scenes (thousands of annotations) fast to index.
+    """
+    scene_dir = Path(scene_dir)
+    gt_path = scene_dir / "scene_gt.json"
+    cam_path = scene_dir / "scene_camera.json"
+    info_path = scene_dir / "scene_gt_info.json"
+    gt_expected = "{im_id: [{obj_id, cam_R_m2c (9), cam_t_m2c (3)}, ...]}"
+    cam_expected = "{im_id: {cam_K (9), depth_scale, ...}}"
+    info_expected = "{im_id: [{visib_fract, px_count_all, bbox_obj, ...}, ...]}"
+    scene_gt = _int_keyed(load_json(gt_path, gt_expected), gt_path, gt_expected)
+    scene_cam = _int_keyed(load_json(cam_path, cam_expected), cam_path, cam_expected)
+    scene_info = _int_keyed(load_json(info_path, info_expected), info_path, info_expected)
+
+    _check_same_ids(scene_gt, gt_path, scene_cam, cam_path)
+    _check_same_ids(scene_gt, gt_path, scene_info, info_path)
+
+    cam_K = {
+        im_id: _numbers(entry, "cam_K", 9, cam_path, f"image {im_id}", "row-major 3x3 intrinsics").reshape(
+            3, 3
+        )
+        for im_id, entry in scene_cam.items()
+    }
+    instances = []
+    for im_id in sorted(scene_gt):
+        gts, infos = scene_gt[im_id], scene_info[im_id]
+        if not isinstance(gts, list) or not isinstance(infos, list) or len(gts) != len(infos):
+            n_gt = len(gts) if isinstance(gts, list) else type(gts).__name__
+            n_info = len(infos) if isinstance(infos, list) else type(infos).__name__
+            raise BOPFormatError(
+                f"{gt_path} and {info_path}: image {im_id} has {n_gt} annotations in the first and "
+                f"{n_info} in "
+                "the second; expected one scene_gt_info entry per scene_gt entry"
+            )
+        for gt_id, (gt, info) in enumerate(zip(gts, infos, strict=True)):
+            where = f"image {im_id}, annotation {gt_id}"
+            if not isinstance(gt, dict) or "obj_id" not in gt:
+                raise BOPFormatError(
+                    f"{gt_path}: {where}: missing key 'obj_id' (expected an integer object id)"
+                )
+            if obj_id is not None and int(gt["obj_id"]) != obj_id:
+                continue
+            R = _numbers(gt, "cam_R_m2c", 9, gt_path, where, "row-major 3x3 rotation").reshape(3, 3)
+            t = _numbers(gt, "cam_t_m2c", 3, gt_path, where, "translation in mm")
+            visib = _numbers(info, "visib_fract", 1, info_path, where, "visible fraction in [0, 1]")[0]
+            instances.append(GTInstance(im_id, gt_id, int(gt["obj_id"]), R, t, float(visib)))
+    return Scene(scene_dir=scene_dir, scene_id=int(scene_dir.name), cam_K=cam_K, instances=instances)
+
+
+def _check_same_ids(a: dict, a_path: Path, b: dict, b_path: Path) -> None:
+    only_a, only_b = sorted(set(a) - set(b)), sorted(set(b) - set(a))
+    if only_a or only_b:
+        raise BOPFormatError(
+            f"{a_path} and {b_path} annotate different images: only in the first {only_a[:10]}"
+            f"{'...' if len(only_a) > 10 else ''}, only in the second {only_b[:10]}"
+            f"{'...' if len(only_b) > 10 else ''}; expected the same image ids"
+        )
