@@ -1,0 +1,66 @@
+"""``cov2pose synth OUT_DIR``: write a synthetic BOP dataset (see ``generate_dataset``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+# Duplicated from objects.DEFAULT_OBJECTS so that building the parser imports nothing heavy.
+_DEFAULT_OBJECTS_HELP = "duck mug teddy bunny"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "out_dir", metavar="OUT_DIR", help="folder to write the BOP dataset into (must be empty)"
+    )
+    parser.add_argument(
+        "--mesh",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="mesh file of your own object (OBJ/PLY/GLB; mm, or m if smaller than 5 units); repeatable",
+    )
+    parser.add_argument(
+        "--objects",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help=f"default objects to use (default: {_DEFAULT_OBJECTS_HELP}, or none when --mesh is given)",
+    )
+    parser.add_argument("--train", type=int, default=200, metavar="N", help="training images (default 200)")
+    parser.add_argument("--test", type=int, default=50, metavar="M", help="test images (default 50)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed; same seed, same files (default 0)")
+    parser.add_argument("--width", type=int, default=640, metavar="W", help="image width (default 640)")
+    parser.add_argument("--height", type=int, default=480, metavar="H", help="image height (default 480)")
+    parser.add_argument(
+        "--occluders", type=int, default=2, metavar="K", help="distractors per image (default 2)"
+    )
+    parser.add_argument("--workers", type=int, default=1, metavar="J", help="parallel processes (default 1)")
+    parser.add_argument("--overwrite", action="store_true", help="replace the dataset in a non-empty OUT_DIR")
+    parser.add_argument("--jpg", action="store_true", help="write rgb/ as JPEG instead of PNG")
+
+
+def run(args: argparse.Namespace) -> int:
+    from cov2pose.data.synthetic.generator import generate_dataset
+
+    try:
+        out = generate_dataset(
+            args.out_dir,
+            objects=args.objects,
+            meshes=args.mesh,
+            n_train=args.train,
+            n_test=args.test,
+            seed=args.seed,
+            width=args.width,
+            height=args.height,
+            occluders=args.occluders,
+            workers=args.workers,
+            overwrite=args.overwrite,
+            progress=True,
+            rgb_format="jpg" if args.jpg else "png",
+        )
+    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
+        print(f"cov2pose synth: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote a BOP dataset to {out}")
+    return 0

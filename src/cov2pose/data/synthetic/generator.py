@@ -1,0 +1,444 @@
+"""``generate_dataset``: render a synthetic BOP dataset on the CPU.
+
+Every image shows each target object once (obj ids 1..N in the order given), at a random pose over the
+view sphere, in front of a random background, partly occluded by random distractors, under random light,
+with sensor noise and blur. Image ``im_id`` of scene ``scene_id`` of a split is drawn from its own seed
+``(seed, split, scene_id, im_id)``, so the files do not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing as mp
+import os
+import queue
+import shutil
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.special import ndtri
+
+from cov2pose.data.synthetic.layout import SceneConfig, place_occluders, place_targets
+from cov2pose.data.synthetic.objects import (
+    DEFAULT_OBJECTS,
+    ObjectModel,
+    load_distractor_mesh,
+    load_mesh_file,
+    load_object_mesh,
+    primitive_meshes,
+)
+from cov2pose.render import Instance, Light, default_intrinsics, validate_intrinsics
+
+SPLITS = (("train_pbr", 0), ("test", 1))
+# What generate_dataset writes at the top of its output folder (and removes with overwrite=True).
+OWNED_ENTRIES = (
+    "models",
+    "train_pbr",
+    "test",
+    "camera.json",
+    "test_targets_bop19.json",
+    "dataset_info.json",
+    "preview.png",
+)
+NEAR_MM, FAR_MM = 10.0, 20000.0
+# Standard normal quantiles at the centres of 256 equal-probability bins.
+_NORMAL_QUANTILES = ndtri((np.arange(256) + 0.5) / 256)
+
+
+@dataclass(frozen=True)
+class SceneJob:
+    split: str
+    split_code: int
+    scene_id: int
+    im_ids: tuple[int, ...]
+
+
+def resolve_objects(objects, meshes: Sequence = (), mesh_units: str = "auto") -> list[ObjectModel]:
+    """Target models in obj-id order: the named default objects, then the mesh files.
+
+    objects=None means DEFAULT_OBJECTS when no meshes are given and none otherwise.
+    """
+    if isinstance(objects, str):
+        objects = [objects]
+    if isinstance(meshes, (str, os.PathLike)):
+        meshes = [meshes]
+    names = list(DEFAULT_OBJECTS if objects is None and not meshes else objects or [])
+    models = [load_object_mesh(name) for name in names]
+    models += [load_mesh_file(path, units=mesh_units) for path in meshes]
+    if not models:
+        raise ValueError("no objects: give object names and/or mesh files")
+    seen: dict[str, int] = {}
+    for model in models:  # mesh stems may clash with each other or with default names
+        count = seen.get(model.name, 0)
+        seen[model.name] = count + 1
+        if count:
+            model.name = f"{model.name}_{count + 1}"
+    return models
+
+
+class SceneRenderer:
+    """Per-process state: one OpenGL renderer with the targets and distractors uploaded."""
+
+    def __init__(
+        self, objects, width, height, K, config: SceneConfig, seed, rgb_format="png", write_depth=True
+    ):
+        from cov2pose.data.synthetic.backgrounds import load_background_textures
+        from cov2pose.render import Renderer
+
+        self.objects, self.width, self.height = objects, width, height
+        self.K, self.config, self.seed = np.asarray(K, dtype=np.float64), config, seed
+        self.rgb_format, self.write_depth = rgb_format, write_depth
+        self.renderer = Renderer(width, height, near=NEAR_MM, far=FAR_MM)
+        for i, model in enumerate(objects):
+            self.renderer.add_mesh(f"target{i}", model.mesh)
+        self.distractors = primitive_meshes() + [load_distractor_mesh("lego")]
+        for i, model in enumerate(self.distractors):
+            self.renderer.add_mesh(f"distractor{i}", model.mesh)
+        self._vertices = {
+            f"target{i}": np.asarray(m.mesh.vertices, np.float64) for i, m in enumerate(objects)
+        }
+        self._vertices.update(
+            {
+                f"distractor{i}": np.asarray(m.mesh.vertices, np.float64)
+                for i, m in enumerate(self.distractors)
+            }
+        )
+        self.textures = load_background_textures()
+        self.centers = [m.center for m in objects]
+        self.radii = [m.radius for m in objects]
+
+    def close(self) -> None:
+        self.renderer.release()
+
+    def _light(self, rng: np.random.Generator) -> Light:
+        cfg = self.config
+        elevation = np.radians(rng.uniform(*cfg.light_elevation))
+        azimuth = rng.uniform(0, 2 * np.pi)
+        direction = (
+            np.sin(elevation) * np.cos(azimuth),
+            np.sin(elevation) * np.sin(azimuth),
+            -np.cos(elevation),
+        )
+        return Light(
+            direction, rng.uniform(*cfg.ambient), rng.uniform(*cfg.diffuse), rng.uniform(0.85, 1.0, 3)
+        )
+
+    def render_image(self, rng: np.random.Generator) -> dict:
+        """One image: rgb (H, W, 3) uint8, depth (H, W) mm, gts [(obj_id, R, t)], full and visible masks."""
+        import cv2
+
+        from cov2pose.data.synthetic.backgrounds import random_background
+
+        cfg, K, n = self.config, self.K, len(self.objects)
+        targets = place_targets(rng, self.centers, self.radii, K, self.width, self.height, cfg)
+        target_instances = [Instance(f"target{p.index}", p.R, p.t) for p in targets]
+        light = self._light(rng)
+        silhouettes: dict[int, np.ndarray] = {}  # full masks drawn alone; they depend on the targets only
+        pool_centers = [d.center for d in self.distractors]
+        pool_radii = [d.radius for d in self.distractors]
+        for attempt in range(4):
+            count = cfg.occluders if attempt < 3 else 0  # last resort: no distractors at all
+            occluders = place_occluders(rng, targets, self.radii, pool_centers, pool_radii, K, count, cfg)
+            instances = target_instances + [
+                Instance(f"distractor{p.index}", p.R, p.t, tint=rng.uniform(0.15, 1.0, 3)) for p in occluders
+            ]
+            result = self.renderer.render(instances, K, light)
+            visible = [result.instance == i + 1 for i in range(n)]
+            full = self._full_masks(instances, n, visible, silhouettes)
+            px_all = np.array([np.count_nonzero(m) for m in full])
+            px_visib = np.array([np.count_nonzero(v) for v in visible])
+            if not occluders or np.all(px_visib >= cfg.min_visib_fract * px_all):
+                break
+        rgb = random_background(rng, self.width, self.height, self.textures)
+        cv2.copyTo(result.rgb, (result.instance > 0).view(np.uint8), rgb)
+        rgb = self._sensor(rng, rgb)
+        depth = result.depth
+        depth_scale = 0.1 if float(depth.max()) < 6500.0 else 1.0
+        gts = [(p.index + 1, p.R, p.t) for p in targets]
+        return {
+            "rgb": rgb,
+            "depth": depth,
+            "depth_scale": depth_scale,
+            "gts": gts,
+            "full": full,
+            "visib": visible,
+        }
+
+    def _box(self, instance: Instance) -> tuple[float, float, float, float]:
+        """(u_min, v_min, u_max, v_max) of an instance's projected vertices; all if behind the camera."""
+        x = self._vertices[instance.key] @ np.asarray(instance.R).T + np.asarray(instance.t)
+        if np.any(x[:, 2] <= 1e-6):
+            return (-np.inf, -np.inf, np.inf, np.inf)
+        uvw = x @ self.K.T
+        uv = uvw[:, :2] / uvw[:, 2:]
+        (u0, v0), (u1, v1) = uv.min(axis=0), uv.max(axis=0)
+        return float(u0), float(v0), float(u1), float(v1)
+
+    def _full_masks(self, instances, n, visible, cache) -> list[np.ndarray]:
+        """Full silhouettes of the n targets (the first n instances).
+
+        Pixels of an instance lie inside the box of its projected vertices, so a target whose box meets
+        no other instance's box cannot be occluded: its full mask is its visible mask. Only the others
+        are drawn alone (and cached in ``cache`` across occluder re-draws).
+        """
+        boxes = [self._box(inst) for inst in instances]
+
+        def meet(a, b, margin=1.0):
+            return (
+                a[0] - margin <= b[2]
+                and b[0] - margin <= a[2]
+                and a[1] - margin <= b[3]
+                and b[1] - margin <= a[3]
+            )
+
+        need = [
+            k
+            for k in range(n)
+            if k not in cache and any(meet(boxes[k], boxes[j]) for j in range(len(instances)) if j != k)
+        ]
+        if need:
+            masks = self.renderer.render_silhouettes([instances[k] for k in need], self.K)
+            cache.update(zip(need, masks, strict=True))
+        return [cache[k] if k in cache else visible[k] for k in range(n)]
+
+    def _sensor(self, rng: np.random.Generator, rgb: np.ndarray) -> np.ndarray:
+        """Gaussian blur (sometimes) and Gaussian noise, quantised to integers, with saturation."""
+        import cv2
+
+        cfg = self.config
+        if rng.random() < cfg.blur_prob:
+            rgb = cv2.GaussianBlur(rgb, (0, 0), rng.uniform(*cfg.blur_sigma))
+        sigma = rng.uniform(*cfg.noise_std)
+        if sigma > 0:
+            # Random bytes through the normal quantile table: Gaussian noise at a third of the cost of
+            # standard_normal on 640x480x3.
+            codes = np.frombuffer(rng.bytes(rgb.size), np.uint8).reshape(rgb.shape)
+            noise = np.round(_NORMAL_QUANTILES * sigma).astype(np.int16)[codes]
+            rgb = cv2.add(rgb, noise, dtype=cv2.CV_8U)
+        return rgb
+
+    def run_job(self, job: SceneJob, out_dir: Path, on_image: Callable[[], None] | None = None) -> list[dict]:
+        """Render and write one scene; return its test targets (BOP'19: instances visible >= 10%)."""
+        from cov2pose.data.synthetic.bop_writer import SceneWriter
+
+        writer = SceneWriter(Path(out_dir) / job.split, job.scene_id, self.rgb_format, self.write_depth)
+        targets = []
+        for im_id in job.im_ids:
+            rng = np.random.default_rng([self.seed, job.split_code, job.scene_id, im_id])
+            image = self.render_image(rng)
+            infos = writer.add_image(
+                im_id,
+                image["rgb"],
+                image["depth"],
+                self.K,
+                image["depth_scale"],
+                image["gts"],
+                image["full"],
+                image["visib"],
+            )
+            counts: dict[int, int] = {}
+            for (obj_id, _, _), info in zip(image["gts"], infos, strict=True):
+                if info["visib_fract"] >= 0.1:
+                    counts[obj_id] = counts.get(obj_id, 0) + 1
+            targets += [
+                {"im_id": im_id, "inst_count": c, "obj_id": o, "scene_id": job.scene_id}
+                for o, c in sorted(counts.items())
+            ]
+            if on_image is not None:
+                on_image()
+        writer.finish()
+        return targets if job.split == "test" else []
+
+
+# ---------------------------------------------------------------- worker processes (spawn)
+_STATE: SceneRenderer | None = None
+_INIT_ERROR: BaseException | None = None
+_PROGRESS = None
+
+
+def _worker_init(state_args: tuple, progress_queue, rasteriser_threads: int) -> None:
+    global _STATE, _PROGRESS, _INIT_ERROR
+    _PROGRESS = progress_queue
+    # llvmpipe starts one rasteriser thread per core in every process: share the cores among workers
+    # (read when the context is created; a value the user set wins). Images do not depend on it.
+    os.environ.setdefault("LP_NUM_THREADS", str(rasteriser_threads))
+    try:
+        _STATE = SceneRenderer(*state_args)
+    except Exception as exc:  # a failing initializer would make the pool respawn workers forever
+        _INIT_ERROR = exc
+
+
+def _worker_run(job: SceneJob, out_dir: str) -> list[dict]:
+    if _STATE is None:
+        raise RuntimeError(f"a synth worker could not start its renderer: {_INIT_ERROR}") from _INIT_ERROR
+    return _STATE.run_job(job, Path(out_dir), on_image=lambda: _PROGRESS.put(1))
+
+
+def _check_count(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def prepare_output_dir(out_dir: Path, overwrite: bool) -> None:
+    """Refuse a non-empty folder unless overwrite; with overwrite remove only what this generator writes."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise NotADirectoryError(f"output path {out_dir} exists and is not a folder")
+    if out_dir.is_dir() and any(out_dir.iterdir()):
+        if not overwrite:
+            raise FileExistsError(
+                f"output folder {out_dir} is not empty; pass overwrite=True (cov2pose synth --overwrite) "
+                "to replace the dataset in it"
+            )
+        for entry in out_dir.iterdir():
+            if entry.name in OWNED_ENTRIES or (
+                entry.name.startswith(".") and entry.name.endswith(".partial")
+            ):
+                shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+
+def generate_dataset(
+    out_dir,
+    objects: Sequence[str] | None = None,
+    meshes: Sequence = (),
+    n_train: int = 200,
+    n_test: int = 50,
+    seed: int = 0,
+    width: int = 640,
+    height: int = 480,
+    occluders: int | None = None,
+    workers: int = 1,
+    overwrite: bool = False,
+    progress: bool = True,
+    *,
+    K=None,
+    scene: SceneConfig | dict | None = None,
+    images_per_scene: int = 100,
+    rgb_format: str = "png",
+    write_depth: bool = True,
+    mesh_units: str = "auto",
+    preview: bool = True,
+) -> Path:
+    """Write a synthetic BOP dataset to ``out_dir`` and return its path.
+
+    objects: default object names (see DEFAULT_OBJECTS; None = all of them unless meshes are given);
+    meshes: extra mesh files (OBJ/PLY/GLB..., units per ``mesh_units``, see ``load_mesh_file``); obj ids
+    run from 1 over objects then meshes. n_train / n_test: images in ``train_pbr/`` and ``test/``, split
+    into scenes of ``images_per_scene``. occluders: distractors per image (default: ``scene.occluders``, 2).
+    K: (3, 3) intrinsics, default a LINEMOD-like camera scaled to the image. scene: a SceneConfig (or a
+    dict of its fields) for poses, sizes, light and noise. workers: processes (spawned, one renderer
+    each); the files are byte-identical for any number of workers. rgb_format: "png" or "jpg".
+    preview: also write ``preview.png``, the first training images with their visible outlines and
+    the models' 3D boxes drawn from the written ground truth.
+
+    Raises FileExistsError for a non-empty out_dir without overwrite, ValueError for bad arguments,
+    FileNotFoundError / ValueError for unusable meshes.
+    """
+    from tqdm.auto import tqdm
+
+    n_train, n_test = _check_count("n_train", n_train, 0), _check_count("n_test", n_test, 0)
+    if n_train + n_test == 0:
+        raise ValueError("n_train + n_test must be at least 1")
+    workers = _check_count("workers", workers, 1)
+    images_per_scene = _check_count("images_per_scene", images_per_scene, 1)
+    seed = _check_count("seed", seed, 0)
+    if rgb_format not in ("png", "jpg"):
+        raise ValueError(f"rgb_format must be 'png' or 'jpg', got {rgb_format!r}")
+    K = default_intrinsics(width, height) if K is None else validate_intrinsics(K, width, height)
+    if isinstance(scene, dict):
+        known = {f.name for f in dataclasses.fields(SceneConfig)}
+        if set(scene) - known:
+            raise ValueError(f"unknown scene settings {sorted(set(scene) - known)}; known: {sorted(known)}")
+        scene = SceneConfig(**scene)
+    scene = scene or SceneConfig()
+    if occluders is not None:
+        scene = dataclasses.replace(scene, occluders=occluders)
+    models = resolve_objects(objects, meshes, mesh_units)
+
+    out_dir = Path(out_dir)
+    prepare_output_dir(out_dir, overwrite)
+
+    from cov2pose.data.synthetic.bop_writer import dump_json, write_models
+
+    write_models(out_dir, models)
+    fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
+    camera = {"cx": cx, "cy": cy, "depth_scale": 0.1, "fx": fx, "fy": fy, "height": height, "width": width}
+    dump_json(out_dir / "camera.json", camera, one_line_entries=False)
+
+    jobs = []
+    for split, code in SPLITS:
+        count = n_train if code == 0 else n_test
+        for scene_id in range(math.ceil(count / images_per_scene)):
+            ids = tuple(range(scene_id * images_per_scene, min(count, (scene_id + 1) * images_per_scene)))
+            jobs.append(SceneJob(split, code, scene_id, ids))
+    for split, _ in SPLITS:
+        (out_dir / split).mkdir(exist_ok=True)
+
+    state_args = (models, width, height, K, scene, seed, rgb_format, write_depth)
+    bar = tqdm(total=n_train + n_test, unit="img", desc="cov2pose synth", disable=not progress)
+    targets: list[dict] = []
+    try:
+        if workers == 1:
+            state = SceneRenderer(*state_args)
+            try:
+                for job in jobs:
+                    targets += state.run_job(job, out_dir, on_image=lambda: bar.update(1))
+            finally:
+                state.close()
+        else:
+            targets = _run_pool(jobs, out_dir, state_args, min(workers, len(jobs)), bar)
+    finally:
+        bar.close()
+
+    targets.sort(key=lambda d: (d["scene_id"], d["im_id"], d["obj_id"]))
+    dump_json(out_dir / "test_targets_bop19.json", targets)
+    if preview:
+        from cov2pose.data.synthetic.preview import write_preview
+
+        write_preview(out_dir, split="train_pbr" if n_train else "test")
+    info = {
+        "generator": "cov2pose.data.synthetic",
+        "seed": seed,
+        "width": width,
+        "height": height,
+        "cam_K": [float(x) for x in K.reshape(9)],
+        "n_train": n_train,
+        "n_test": n_test,
+        "images_per_scene": images_per_scene,
+        "objects": [{"obj_id": i, "name": m.name, "source": m.source} for i, m in enumerate(models, start=1)],
+        "scene": dataclasses.asdict(scene),
+    }
+    dump_json(out_dir / "dataset_info.json", info, one_line_entries=False)  # written last: marks completion
+    return out_dir
+
+
+def _run_pool(jobs, out_dir, state_args, workers, bar) -> list[dict]:
+    ctx = mp.get_context("spawn")  # a fork after an EGL context exists hangs
+    progress_queue = ctx.Queue()
+    targets: list[dict] = []
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with ctx.Pool(workers, initializer=_worker_init, initargs=(state_args, progress_queue, threads)) as pool:
+        pending = [pool.apply_async(_worker_run, (job, str(out_dir))) for job in jobs]
+        while pending:
+            try:
+                while True:
+                    bar.update(progress_queue.get(timeout=0.2))
+            except queue.Empty:
+                pass
+            still = []
+            for result in pending:
+                if result.ready():
+                    targets += result.get()  # re-raises a worker's exception here
+                else:
+                    still.append(result)
+            pending = still
+        while True:  # drain the last progress ticks
+            try:
+                bar.update(progress_queue.get_nowait())
+            except queue.Empty:
+                break
+    return targets

@@ -1,0 +1,64 @@
+"""A contact sheet of a written BOP split: images with each instance's visible outline and 3D box drawn
+from the files alone (poses, K, models_info), so a wrong pose or mask shows at a glance."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+_COLORS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180)]
+
+
+def _box_corners(info: dict) -> np.ndarray:
+    lo = np.array([info["min_x"], info["min_y"], info["min_z"]])
+    size = np.array([info["size_x"], info["size_y"], info["size_z"]])
+    return lo + size * np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)])
+
+
+def write_preview(root, path=None, split: str = "train_pbr", count: int = 8, columns: int = 4) -> Path:
+    """Draw the first ``count`` images of ``split`` in a grid; return the PNG path (root/preview.png)."""
+    root = Path(root)
+    path = Path(path) if path is not None else root / "preview.png"
+    models_info = json.loads((root / "models" / "models_info.json").read_text())
+    tiles = []
+    for scene_dir in sorted(p for p in (root / split).iterdir() if p.is_dir() and not p.name.startswith(".")):
+        gts = json.loads((scene_dir / "scene_gt.json").read_text())
+        cams = json.loads((scene_dir / "scene_camera.json").read_text())
+        for im_key in sorted(gts, key=int):
+            rgb_path = next((scene_dir / "rgb").glob(f"{int(im_key):06d}.*"))
+            image = cv2.imread(str(rgb_path))
+            K = np.array(cams[im_key]["cam_K"]).reshape(3, 3)
+            for gt_idx, gt in enumerate(gts[im_key]):
+                color = _COLORS[(gt["obj_id"] - 1) % len(_COLORS)][::-1]
+                mask = cv2.imread(str(scene_dir / "mask_visib" / f"{int(im_key):06d}_{gt_idx:06d}.png"), 0)
+                contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+                cv2.drawContours(image, contours, -1, color, 1)
+                R, t = np.array(gt["cam_R_m2c"]).reshape(3, 3), np.array(gt["cam_t_m2c"])
+                x = _box_corners(models_info[str(gt["obj_id"])]) @ R.T + t
+                uv = (x @ K.T)[:, :2] / (x @ K.T)[:, 2:]
+                for a in range(8):
+                    for b in range(a + 1, 8):
+                        if bin(a ^ b).count("1") == 1:  # corners differing in one axis share an edge
+                            p, q = np.round(uv[[a, b]]).astype(int)
+                            cv2.line(image, tuple(map(int, p)), tuple(map(int, q)), color, 1, cv2.LINE_AA)
+                centre = np.round(uv.mean(axis=0)).astype(int)
+                cv2.putText(image, str(gt["obj_id"]), tuple(map(int, centre)), 0, 0.5, color, 1, cv2.LINE_AA)
+            tiles.append(image)
+            if len(tiles) == count:
+                break
+        if len(tiles) == count:
+            break
+    if not tiles:
+        raise ValueError(f"no images in {root / split}")
+    h, w = tiles[0].shape[:2]
+    rows = -(-len(tiles) // columns)
+    sheet = np.zeros((rows * h, min(columns, len(tiles)) * w, 3), np.uint8)
+    for i, tile in enumerate(tiles):
+        r, c = divmod(i, columns)
+        sheet[r * h : (r + 1) * h, c * w : (c + 1) * w] = tile
+    if not cv2.imwrite(str(path), sheet):
+        raise OSError(f"could not write {path}")
+    return path
