@@ -1,0 +1,130 @@
+"""One optimizer for a network with Stiefel-constrained and ordinary (Euclidean) parameters."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from cov2pose.spd.stiefel import StiefelParameter
+
+__all__ = ["MixedOptimizer"]
+
+
+def _is_stiefel(param: Tensor | tuple[str, Tensor]) -> bool:
+    tensor = param[1] if isinstance(param, tuple) else param
+    return isinstance(tensor, StiefelParameter)
+
+
+class MixedOptimizer(torch.optim.Optimizer):
+    """Riemannian steps for StiefelParameters, Adam for everything else (supplementary A).
+
+    Each parameter group given is split into a Euclidean group (``group["stiefel"] is False``, stepped by Adam
+    with ``lr``, ``betas``, ``eps`` and L2 ``weight_decay``, exactly as ``torch.optim.Adam``) and a Stiefel
+    group (``group["stiefel"] is True``, ``group["lr"]`` set from ``stiefel_lr``) stepped by
+
+        G_T = G - W sym(W^T G),   W <- qf(W - lr G_T)   with diag(R) > 0,
+
+    the QR in float64 when ``qr_float64``. Weight decay does not apply to Stiefel groups. Because both kinds
+    of group keep their step size under ``"lr"``, every torch LR scheduler (``ReduceLROnPlateau`` included)
+    scales both. A group dict may carry its own ``"stiefel_lr"``.
+    """
+
+    def __init__(
+        self,
+        params: Iterable[Tensor] | Iterable[dict[str, Any]],
+        lr: float = 1e-4,
+        stiefel_lr: float = 1e-2,
+        betas: tuple[float, float] = (0.9, 0.999),
+        weight_decay: float = 0.0,
+        qr_float64: bool = True,
+        eps: float = 1e-8,
+    ) -> None:
+        for name, value in (
+            ("lr", lr),
+            ("stiefel_lr", stiefel_lr),
+            ("weight_decay", weight_decay),
+            ("eps", eps),
+        ):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"MixedOptimizer: {name} must be a finite number >= 0, got {value!r}")
+        if len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
+            raise ValueError(f"MixedOptimizer: betas must be two numbers in [0, 1), got {betas!r}")
+        self._default_stiefel_lr = float(stiefel_lr)
+        defaults = dict(
+            lr=lr,
+            betas=tuple(betas),
+            eps=eps,
+            weight_decay=weight_decay,
+            qr_float64=qr_float64,
+            stiefel=False,
+        )
+        super().__init__(params, defaults)
+
+    def add_param_group(self, param_group: dict[str, Any]) -> None:
+        """Add a group, split into its Euclidean and its Stiefel part (an empty part is not added)."""
+        if not isinstance(param_group, dict):
+            raise TypeError(f"param_group must be a dict, got {type(param_group).__name__}")
+        params = param_group["params"]
+        params = [params] if isinstance(params, Tensor) else params
+        if isinstance(params, set):
+            raise TypeError("MixedOptimizer: parameters must be an ordered collection, not a set")
+        params = list(params)
+        options = {k: v for k, v in param_group.items() if k not in ("params", "stiefel_lr", "stiefel")}
+        euclidean = [p for p in params if not _is_stiefel(p)]
+        stiefel = [p for p in params if _is_stiefel(p)]
+        if euclidean or not stiefel:
+            super().add_param_group({**options, "params": euclidean, "stiefel": False})
+        if stiefel:
+            stiefel_lr = param_group.get("stiefel_lr", self._default_stiefel_lr)
+            super().add_param_group({**options, "params": stiefel, "lr": stiefel_lr, "stiefel": True})
+
+    @torch.no_grad()
+    def step(self, closure: Callable[[], float] | None = None) -> float | None:
+        loss = None
+        if closure is not None:
+            with torch.enable_grad():
+                loss = closure()
+        for group in self.param_groups:
+            if group["stiefel"]:
+                self._stiefel_step(group)
+            else:
+                self._adam_step(group)
+        return loss
+
+    def _stiefel_step(self, group: dict[str, Any]) -> None:
+        for param in group["params"]:
+            if param.grad is None:
+                continue
+            if param.grad.is_sparse:
+                raise RuntimeError("MixedOptimizer does not support sparse gradients")
+            manifold = param.manifold
+            tangent = manifold.proju(param, param.grad)
+            param.copy_(manifold.retr(param, -group["lr"] * tangent, float64=group["qr_float64"]))
+
+    def _adam_step(self, group: dict[str, Any]) -> None:
+        beta1, beta2 = group["betas"]
+        for param in group["params"]:
+            if param.grad is None:
+                continue
+            grad = param.grad
+            if grad.is_sparse:
+                raise RuntimeError("MixedOptimizer does not support sparse gradients")
+            state = self.state[param]
+            if not state:
+                state["step"] = 0
+                state["exp_avg"] = torch.zeros_like(param, memory_format=torch.preserve_format)
+                state["exp_avg_sq"] = torch.zeros_like(param, memory_format=torch.preserve_format)
+            state["step"] += 1
+            if group["weight_decay"] != 0:
+                grad = grad.add(param, alpha=group["weight_decay"])
+            exp_avg, exp_avg_sq = state["exp_avg"], state["exp_avg_sq"]
+            exp_avg.lerp_(grad, 1 - beta1)
+            exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+            bias_correction1 = 1 - beta1 ** state["step"]
+            bias_correction2_sqrt = (1 - beta2 ** state["step"]) ** 0.5
+            denom = (exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(group["eps"])
+            param.addcdiv_(exp_avg, denom, value=-group["lr"] / bias_correction1)
