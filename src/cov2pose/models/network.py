@@ -29,10 +29,11 @@ DEFAULT_MODEL_CONFIG: dict = {
     "spd_dims": None,  # [N, ..., 4] (3 for euler_spd), or null = auto_spd_dims(N)
     "pool_to": None,  # [h, w]: average-pool the feature map to h x w before the covariance, or null
     "reeig_eps": 1e-4,
-    # "float32" | "float64": precision of covariance + SPD head + decode. float32 by the evidence of
-    # benchmarks/bench_head_precision.py: on ImageNet features at 17 x 17 its gradients agree with float64
-    # to <= 3e-4 (relative) and its training runs diverge no sooner than float64's own under 1e-7 input noise.
-    "head_dtype": "float32",
+    # "float32" | "float64": precision of covariance + SPD head + decode. float64: on ImageNet features at
+    # 17 x 17 (condition ~1e7, benchmarks/bench_head_precision.py) float32 gradients agree to <= 3e-4, but
+    # float32 ReEig output can turn slightly indefinite at that conditioning (rounding ~ eps32 * |X|), which
+    # stops training at the Cholesky decode; float64 costs ~1.5x the head, under 1% of a training step.
+    "head_dtype": "float64",
     "freeze_backbone": False,
     "channels_last": True,  # CNN backbones in channels_last memory format (faster on CPU)
     "cov_normalize": None,  # null | "trace": scale each covariance to mean eigenvalue 1

@@ -1,1 +1,31 @@
-"""cov2pose.viz"""
+"""cov2pose.viz: 3D bounding boxes on images (prediction blue, ground truth green) and plots."""
+
+from .boxes import (
+    BLUE,
+    BOX_EDGES,
+    GREEN,
+    box_corners,
+    box_corners_from_models_info,
+    box_corners_from_points,
+    draw_box,
+    draw_pose_boxes,
+    object_to_pixels,
+    save_pose_visualisation,
+)
+from .curves import plot_accuracy_curves, plot_training_curves, read_metrics_csv
+
+__all__ = [
+    "BLUE",
+    "BOX_EDGES",
+    "GREEN",
+    "box_corners",
+    "box_corners_from_models_info",
+    "box_corners_from_points",
+    "draw_box",
+    "draw_pose_boxes",
+    "object_to_pixels",
+    "plot_accuracy_curves",
+    "plot_training_curves",
+    "read_metrics_csv",
+    "save_pose_visualisation",
+]

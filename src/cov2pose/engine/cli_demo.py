@@ -1,0 +1,43 @@
+"""``cov2pose demo [--out DIR] [--quick]``: synthesise data, train, evaluate; the whole pipeline on a CPU."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="cov2pose-demo", help="output directory (default: ./cov2pose-demo)")
+    parser.add_argument("--quick", action="store_true", help="a smaller, faster run (about a minute)")
+    parser.add_argument(
+        "overrides",
+        nargs="*",
+        metavar="KEY=VALUE",
+        help="overrides of configs/demo.yaml, e.g. trainer.max_epochs=10 synth.n_train=500",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from cov2pose.engine.demo import run_demo
+    from cov2pose.engine.evaluation import summarize
+
+    try:
+        metrics = run_demo(
+            args.out, quick=args.quick, overrides=args.overrides, progress=not args.no_progress
+        )
+    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as exc:
+        print(f"cov2pose demo: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    timing = ", ".join(f"{k} {v:.0f} s" for k, v in metrics["timing_s"].items())
+    print()
+    print(f"cov2pose demo finished ({timing})")
+    print(f"  ADD(-S) on the test split: {summarize(metrics)}")
+    print(f"  report:       {out / 'report.md'}")
+    print(f"  metrics:      {out / 'metrics.json'}   results (BOP19): {out / 'results.csv'}")
+    print(f"  pictures:     {out / 'vis'}/  (prediction blue, ground truth green; training curves)")
+    print(f"  checkpoints:  {out / 'run'}/obj_*/best.safetensors   logs: tensorboard --logdir {out / 'run'}")
+    return 0

@@ -1,0 +1,37 @@
+"""``cov2pose predict CHECKPOINT IMAGE_OR_DIR... --out results.csv [--vis DIR]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("checkpoint", help="a .safetensors model or a run directory")
+    parser.add_argument("inputs", nargs="+", metavar="IMAGE_OR_DIR", help="images, or directories of images")
+    parser.add_argument("--out", required=True, help="BOP19 results CSV to write")
+    parser.add_argument(
+        "--vis", default=None, metavar="DIR", help="also draw the predicted 3D boxes (blue) here"
+    )
+    parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument("--device", default="cpu")
+
+
+def run(args: argparse.Namespace) -> int:
+    from cov2pose.engine.checkpoint import UnsafeCheckpointError
+    from cov2pose.engine.prediction import predict
+
+    try:
+        rows = predict(
+            args.checkpoint,
+            args.inputs,
+            args.out,
+            vis_dir=args.vis,
+            batch_size=args.batch_size,
+            device=args.device,
+        )
+    except (UnsafeCheckpointError, ValueError, FileNotFoundError) as exc:
+        print(f"cov2pose predict: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {len(rows)} poses to {args.out}" + (f" and pictures to {args.vis}" if args.vis else ""))
+    return 0

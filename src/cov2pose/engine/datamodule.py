@@ -1,0 +1,330 @@
+"""Data for training one object: the seeded 90/10 split, the translation normaliser, optional cached features.
+
+Everything that reads annotation files happens in :class:`PoseDataModule`'s constructor, so a bad dataset
+(missing K, an object without instances, images of the wrong kind) fails before a network is built. Image
+decoding happens lazily in the data loaders.
+
+With ``data.cache_features`` (frozen backbone only) the backbone runs once per training / validation image
+(without augmentation) in ``prepare_data`` and the head trains on the stored features: the same network and
+loss, a fraction of the cost on a CPU.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Subset
+
+from cov2pose.pose import TranslationNormalizer
+
+
+def build_dataset(
+    cfg: dict[str, Any], splits: str | Sequence[str], obj_id: int, transform=None, test: bool = False
+):
+    """The dataset of one object for ``splits`` as the config's ``data.kind`` reads it."""
+    data = cfg["data"]
+    root = data["root"]
+    if root is None:
+        raise ValueError("data.root is not set: pass data.root=/path/to/dataset on the command line")
+    if not Path(root).is_dir():
+        raise FileNotFoundError(f"data.root={root}: no such directory")
+    kind = data["kind"]
+    if kind == "bop":
+        from cov2pose.data.bop import BOPObjectDataset
+
+        return BOPObjectDataset(
+            root,
+            splits,
+            obj_id,
+            min_visib_fract=0.0 if test else float(data["min_visib_fract"]),
+            targets_only=bool(data["targets_only"]) and test,
+            transform=transform,
+        )
+    split = splits if isinstance(splits, str) else splits[0]
+    if kind == "cambridge":
+        from cov2pose.data.cambridge import CambridgeLandmarksDataset
+
+        scene_root = Path(root) / data["scene"] if data["scene"] else Path(root)
+        return CambridgeLandmarksDataset(scene_root, split=split, transform=transform)
+    if kind == "speedplus":
+        from cov2pose.data.speedplus import SpeedPlusDataset
+
+        return SpeedPlusDataset(root, split=split, transform=transform)
+    raise ValueError(f"data.kind={kind!r}: expected bop, cambridge or speedplus")
+
+
+def make_transform(backbone, input_size, train: bool, seed: int | None = None):
+    """Resize + the backbone's own input normalisation (+ photometric augmentation when ``train``)."""
+    from cov2pose.data.transforms import IMAGENET_MEAN, IMAGENET_STD, PhotometricAugmentation, PoseTransform
+
+    mean = tuple(getattr(backbone, "mean", IMAGENET_MEAN))
+    std = tuple(getattr(backbone, "std", IMAGENET_STD))
+    augmentation = PhotometricAugmentation(seed=seed) if train else None
+    return PoseTransform(tuple(input_size), augmentation, mean=mean, std=std)
+
+
+def dataset_poses(dataset) -> tuple[np.ndarray, np.ndarray]:
+    """Ground-truth rotations (M, 3, 3) and translations (M, 3) of a dataset (no image read if it can)."""
+    if hasattr(dataset, "poses"):
+        R, t = dataset.poses()
+        return np.asarray(R, dtype=np.float64), np.asarray(t, dtype=np.float64)
+    transform, dataset.transform = dataset.transform, None
+    try:
+        samples = [dataset[i] for i in range(len(dataset))]
+    finally:
+        dataset.transform = transform
+    return np.stack([s["R"] for s in samples]), np.stack([s["t"] for s in samples])
+
+
+def first_sample_info(dataset) -> dict[str, Any]:
+    """K, original image size and path of the first sample (decodes one image)."""
+    transform, dataset.transform = dataset.transform, None
+    try:
+        sample = dataset[0]
+    finally:
+        dataset.transform = transform
+    K = np.asarray(
+        sample.get("K") if sample.get("K") is not None else np.full((3, 3), np.nan), dtype=np.float64
+    )
+    image = sample["image"]
+    if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3:
+        shape = getattr(image, "shape", None)
+        raise ValueError(f"{sample.get('image_path')}: expected an RGB image (H, W, 3), got shape {shape}")
+    return {
+        "K": K,
+        "orig_size": [int(image.shape[0]), int(image.shape[1])],
+        "image_path": sample.get("image_path"),
+    }
+
+
+def check_intrinsics(K: np.ndarray, where: str) -> None:
+    """A finite pinhole K with positive focal lengths, else ValueError naming ``where``."""
+    K = np.asarray(K, dtype=np.float64)
+    if (
+        K.shape != (3, 3)
+        or not np.isfinite(K).all()
+        or K[0, 0] <= 0
+        or K[1, 1] <= 0
+        or abs(K[2, 2] - 1) > 1e-6
+    ):
+        raise ValueError(
+            f"{where}: no valid camera intrinsics K (expected a 3x3 pinhole matrix, got {K.tolist()})"
+        )
+
+
+class _DropKeys:
+    """Transform wrapper that removes keys the training loop never uses (masks: large, varying size)."""
+
+    def __init__(self, transform, keys=("mask",)):
+        self.transform, self.keys = transform, keys
+
+    def __call__(self, sample: dict) -> dict:
+        sample = {k: v for k, v in sample.items() if k not in self.keys}
+        return self.transform(sample) if self.transform is not None else sample
+
+
+class CachedFeatureDataset(Dataset):
+    """Samples with ``features`` (C, h, w) from a cache instead of an image."""
+
+    def __init__(self, features: torch.Tensor, R: np.ndarray, t: np.ndarray):
+        self.features = features
+        self.R = torch.as_tensor(R, dtype=torch.float32)
+        self.t = torch.as_tensor(t, dtype=torch.float32)
+
+    def __len__(self) -> int:
+        return len(self.features)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        return {"features": self.features[i].float(), "R": self.R[i], "t": self.t[i]}
+
+
+class EpochShuffleSampler(torch.utils.data.Sampler):
+    """A random order drawn from (seed, epoch): a resumed run sees the same batches as an uninterrupted one.
+
+    Lightning calls ``set_epoch`` at the start of every epoch.
+    """
+
+    def __init__(self, size: int, seed: int = 0):
+        self.size, self.seed, self.epoch = int(size), int(seed), 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __iter__(self):
+        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+        return iter(torch.randperm(self.size, generator=generator).tolist())
+
+
+def _collate_cached(batch):
+    return {k: torch.stack([b[k] for b in batch]) for k in batch[0]}
+
+
+class PoseDataModule(pl.LightningDataModule):
+    """Train / validation loaders for one object, and the translation normaliser of its training split.
+
+    Args:
+        cfg: the experiment config.
+        obj_id: the object (ignored for camera-pose datasets).
+        backbone: the network's backbone: its input normalisation, and its features with
+            ``data.cache_features``.
+        cache_dir: where the feature cache goes (the run directory).
+    """
+
+    def __init__(
+        self,
+        cfg: dict[str, Any],
+        obj_id: int,
+        backbone: torch.nn.Module,
+        cache_dir: str | Path | None = None,
+        split=None,
+    ):
+        super().__init__()
+        from cov2pose.data.bop import train_val_indices
+
+        self.cfg, self.obj_id = cfg, int(obj_id)
+        data, model = cfg["data"], cfg["model"]
+        size = tuple(model["input_size"])
+        splits = list(data["train_splits"])
+        seed = int(cfg["seed"])
+        train_tf = make_transform(backbone, size, train=bool(data["augment"]), seed=seed)
+        self.train_base = build_dataset(cfg, splits, obj_id, _DropKeys(train_tf))
+        self.eval_base = build_dataset(
+            cfg, splits, obj_id, _DropKeys(make_transform(backbone, size, train=False))
+        )
+        if len(self.train_base) < 2:
+            raise ValueError(
+                f"{data['root']}: object {obj_id} has {len(self.train_base)} training instance(s) in "
+                f"{splits}; "
+                "a train/validation split needs at least 2"
+            )
+        train_idx, val_idx = train_val_indices(len(self.train_base), float(data["val_fraction"]), seed)
+        if data["max_train_images"] is not None:
+            train_idx = train_idx[: int(data["max_train_images"])]
+        self.train_idx, self.val_idx = train_idx.tolist(), val_idx.tolist()
+        R, t = dataset_poses(self.train_base)
+        self.R_all, self.t_all = R, t
+        self.normalizer = TranslationNormalizer().fit(t[self.train_idx], on_zero_range="unit")
+        self.info = first_sample_info(self.train_base)
+        if data["kind"] == "bop":
+            check_intrinsics(
+                self.info["K"], f"{self.info['image_path']} (scene_camera.json of {data['root']})"
+            )
+        self.backbone = backbone
+        self.split = split
+        self.cache_dir = None if cache_dir is None else Path(cache_dir)
+        self._cached: dict[str, Dataset] = {}
+
+    # ------------------------------------------------------------------ cache
+    def _cache_path(self) -> Path:
+        model = self.cfg["model"]
+        key = json.dumps(
+            {
+                "backbone": model["backbone"],
+                "pretrained": str(model["pretrained"]),
+                "weights": model["weights"],
+                "input_size": model["input_size"],
+                "root": str(Path(self.cfg["data"]["root"]).resolve()),
+                "splits": self.cfg["data"]["train_splits"],
+                "obj": self.obj_id,
+                "n": len(self.eval_base),
+                "trainable_stages": model["trainable_stages"],
+            },
+            sort_keys=True,
+        )
+        digest = hashlib.sha1(key.encode()).hexdigest()[:12]
+        assert self.cache_dir is not None
+        return self.cache_dir / f"features_obj{self.obj_id:06d}_{digest}.safetensors"
+
+    def prepare_data(self) -> None:
+        if not self.cfg["data"]["cache_features"]:
+            return
+        path = self._cache_path()
+        if path.is_file():
+            return
+        from safetensors.torch import save_file
+
+        extractor = self.split.prefix if self.split is not None else self.backbone
+        features = compute_features(
+            extractor,
+            self.eval_base,
+            int(self.cfg["trainer"]["batch_size"]),
+            progress=bool(self.cfg["trainer"]["progress_bar"]),
+        )
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        save_file({"features": features}, str(tmp))
+        tmp.replace(path)
+
+    def setup(self, stage: str | None = None) -> None:
+        if not self.cfg["data"]["cache_features"] or self._cached:
+            return
+        from safetensors.torch import load_file
+
+        features = load_file(str(self._cache_path()))["features"]
+        full = CachedFeatureDataset(features, self.R_all, self.t_all)
+        self._cached = {"train": Subset(full, self.train_idx), "val": Subset(full, self.val_idx)}
+
+    # ---------------------------------------------------------------- loaders
+    def _loader(self, part: str, shuffle: bool) -> DataLoader:
+        from cov2pose.data.transforms import collate_samples
+
+        data, trainer = self.cfg["data"], self.cfg["trainer"]
+        if self._cached:
+            dataset, collate = self._cached[part], _collate_cached
+        else:
+            base = self.train_base if part == "train" else self.eval_base
+            dataset = Subset(base, self.train_idx if part == "train" else self.val_idx)
+            collate = collate_samples
+        workers = int(data["num_workers"])
+        distributed = self.trainer is not None and self.trainer.world_size > 1
+        sampler = None
+        if shuffle and not distributed:  # under DDP Lightning installs its (epoch-seeded) DistributedSampler
+            sampler, shuffle = EpochShuffleSampler(len(dataset), int(self.cfg["seed"])), False
+        return DataLoader(
+            dataset,
+            batch_size=int(trainer["batch_size"]),
+            shuffle=shuffle,
+            sampler=sampler,
+            num_workers=workers,
+            collate_fn=collate,
+            persistent_workers=workers > 0,
+            drop_last=False,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", shuffle=False)
+
+
+@torch.no_grad()
+def compute_features(extractor, dataset, batch_size: int = 16, progress: bool = True) -> torch.Tensor:
+    """``extractor(images)`` (frozen backbone, or a split's prefix) of every sample: (M, C, h, w) float32."""
+    from tqdm.auto import tqdm
+
+    from cov2pose.data.transforms import collate_samples
+
+    module = extractor if isinstance(extractor, torch.nn.Module) else None
+    was_training = module.training if module is not None else False
+    if module is not None:
+        module.eval()
+    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate_samples)
+    chunks = []
+    for batch in tqdm(loader, desc="backbone features", unit="batch", disable=not progress, leave=False):
+        chunks.append(extractor(batch["image"]).float().contiguous())
+    if module is not None:
+        module.train(was_training)
+    features = torch.cat(chunks).contiguous()
+    # halve the memory of a large cache; the head then sees features rounded to 3 significant digits
+    return features.half() if features.numel() * 4 > 2 * 1024**3 else features

@@ -1,0 +1,276 @@
+"""The LightningModule that trains one Cov2Pose network for one object.
+
+Batches are dicts (see :mod:`cov2pose.engine.datamodule`): ``image`` (B, 3, H, W) or, with cached backbone
+features, ``features``; ``R`` (B, 3, 3); ``t`` (B, 3) in the dataset's unit (mm for BOP). The network
+predicts a normalised translation; the module normalises the targets with the normaliser fitted on the
+training split and de-normalises predictions for the metrics.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import lightning.pytorch as pl
+import torch
+
+from cov2pose.pose import TranslationNormalizer, geodesic_distance
+
+
+class NonFiniteLossError(RuntimeError):
+    """The training loss became NaN or Inf; the run stops and keeps its last good checkpoint."""
+
+
+def forward_pose(model: torch.nn.Module, batch: dict[str, Any], split=None) -> dict[str, torch.Tensor]:
+    """The network's output dict for a batch of images, or of cached features.
+
+    Cached features are the backbone's output, or with a :class:`BackboneSplit` its frozen prefix's output.
+    """
+    if "features" in batch:
+        features = batch["features"]
+        if split is not None:
+            features = split.suffix(features)
+        return model.head(features)
+    return model(batch["image"])
+
+
+def add_distances(
+    R_pred: torch.Tensor,
+    t_pred: torch.Tensor,
+    R_gt: torch.Tensor,
+    t_gt: torch.Tensor,
+    points: torch.Tensor,
+    symmetric: bool,
+) -> torch.Tensor:
+    """ADD (or ADD-S if ``symmetric``) per sample: (B,), in the unit of t and points (P, 3)."""
+    pred = points @ R_pred.mT + t_pred[:, None, :]
+    gt = points @ R_gt.mT + t_gt[:, None, :]
+    if not symmetric:
+        return (pred - gt).norm(dim=-1).mean(dim=-1)
+    return torch.cdist(gt, pred).min(dim=-1).values.mean(dim=-1)
+
+
+class PoseLitModule(pl.LightningModule):
+    """Training, validation (loss parts, ADD(-S), rotation / translation errors) and optimizers.
+
+    Args:
+        model: a Cov2Pose network (``forward(images)`` and ``forward_head(features)`` -> head dict,
+            ``head.compute_loss``, ``head.reeig_layers``).
+        cfg: the full experiment config (``optim`` and ``loss`` are read here).
+        normalizer: fitted :class:`TranslationNormalizer` of the training split.
+        points: (P, 3) model points for ADD(-S) in validation, or None (no ADD(-S), e.g. camera poses).
+        diameter: the object diameter (same unit as t), needed with ``points``.
+        symmetric: use ADD-S instead of ADD.
+        metadata: JSON-serialisable checkpoint metadata (object id, K, ...), stored in every ``.ckpt``.
+    """
+
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        cfg: dict[str, Any],
+        normalizer: TranslationNormalizer,
+        points: torch.Tensor | None = None,
+        diameter: float | None = None,
+        symmetric: bool = False,
+        metadata: dict[str, Any] | None = None,
+        split=None,
+    ):
+        super().__init__()
+        self.model = model
+        self.split = split  # BackboneSplit or None
+        self.cfg = cfg
+        self.normalizer = normalizer
+        self.register_buffer(
+            "t_min", torch.as_tensor(normalizer.t_min, dtype=torch.float32), persistent=False
+        )
+        self.register_buffer(
+            "t_range", torch.as_tensor(normalizer.t_range, dtype=torch.float32), persistent=False
+        )
+        if points is not None:
+            self.register_buffer("points", torch.as_tensor(points, dtype=torch.float32), persistent=False)
+        else:
+            self.points = None
+        self.diameter = None if diameter is None else float(diameter)
+        self.symmetric = bool(symmetric)
+        self.metadata = dict(metadata or {})
+        self._val_distances: list[torch.Tensor] = []
+
+    # ----------------------------------------------------------------- steps
+    def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
+        return forward_pose(self.model, batch, self.split)
+
+    def denormalize(self, t_norm: torch.Tensor) -> torch.Tensor:
+        return t_norm.float() * self.t_range + self.t_min
+
+    def _loss(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        out = self(batch)
+        t_norm = (batch["t"].float() - self.t_min) / self.t_range
+        parts = self.model.head.compute_loss(out, batch["R"].float(), t_norm)
+        return out, parts
+
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        try:
+            _, parts = self._loss(batch)
+        except ValueError as exc:
+            # the SPD layers refuse NaN/Inf input; when the weights went non-finite that is divergence
+            if not all(torch.isfinite(p).all() for p in self.model.parameters() if p.is_floating_point()):
+                raise NonFiniteLossError(
+                    f"the network's weights became NaN/Inf at epoch {self._epoch_or_zero()}, step "
+                    f"{self._step_or_zero()} ({exc}); stopping. The checkpoints written before this step are "
+                    "kept. Try a lower optim.lr / optim.stiefel_lr or optim.gradient_clip_val."
+                ) from exc
+            raise
+        loss = parts["loss"]
+        self._stop_if_not_finite(loss)
+        batch_size = len(batch["R"])
+        for name, value in parts.items():
+            if torch.is_tensor(value) and value.numel() == 1:
+                self.log(
+                    f"train/{name}",
+                    value.detach().float(),
+                    batch_size=batch_size,
+                    prog_bar=name == "loss",
+                    on_step=True,
+                    on_epoch=True,
+                    sync_dist=False,
+                )
+        for i, layer in enumerate(getattr(self.model.head, "reeig_layers", []) or []):
+            fraction = getattr(layer, "last_lifted_fraction", None)
+            if fraction is not None:
+                self.log(
+                    f"reeig/lifted_{i}", float(fraction), batch_size=batch_size, on_step=True, on_epoch=False
+                )
+        return loss
+
+    def _stop_if_not_finite(self, loss: torch.Tensor) -> None:
+        bad = torch.tensor(0.0 if torch.isfinite(loss.detach()).all() else 1.0, device=loss.device)
+        if self._trainer is not None and self.trainer.world_size > 1:
+            # every rank must stop together, or the others would wait for it forever
+            bad = self.trainer.strategy.reduce(bad, reduce_op="sum")
+        if float(bad) > 0:
+            raise NonFiniteLossError(
+                f"training loss became {loss.detach().float().item()} at epoch {self._epoch_or_zero()}, "
+                f"step {self._step_or_zero()}; stopping. The checkpoints written before this step are kept. "
+                "Try a lower optim.lr / optim.stiefel_lr, optim.gradient_clip_val, or "
+                "model.head_dtype=float64."
+            )
+
+    def _epoch_or_zero(self) -> int:
+        return int(self.current_epoch) if self._trainer is not None else 0
+
+    def _step_or_zero(self) -> int:
+        return int(self.global_step) if self._trainer is not None else 0
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        out, parts = self._loss(batch)
+        batch_size = len(batch["R"])
+        for name, value in parts.items():
+            if torch.is_tensor(value) and value.numel() == 1:
+                self.log(
+                    f"val/{name}",
+                    value.detach().float(),
+                    batch_size=batch_size,
+                    on_epoch=True,
+                    prog_bar=name == "loss",
+                    sync_dist=True,
+                )
+        R_gt, t_gt = batch["R"].float(), batch["t"].float()
+        R_pred, t_pred = out["R"].float(), self.denormalize(out["t"])
+        rot_deg = torch.rad2deg(geodesic_distance(R_pred, R_gt))
+        self.log(
+            "val/rotation_error_deg", rot_deg.mean(), batch_size=batch_size, on_epoch=True, sync_dist=True
+        )
+        self.log(
+            "val/translation_error",
+            (t_pred - t_gt).norm(dim=-1).mean(),
+            batch_size=batch_size,
+            on_epoch=True,
+            sync_dist=True,
+        )
+        if self.points is not None and self.diameter:
+            distances = add_distances(R_pred, t_pred, R_gt, t_gt, self.points, self.symmetric)
+            correct = (distances < 0.1 * self.diameter).float()
+            self.log(
+                "val/add_s",
+                correct.mean() * 100.0,
+                batch_size=batch_size,
+                on_epoch=True,
+                prog_bar=True,
+                sync_dist=True,
+            )
+
+    # ------------------------------------------------------------ optimizers
+    def configure_optimizers(self):
+        from cov2pose.spd import MixedOptimizer
+
+        optim = self.cfg["optim"]
+        params = [p for p in self.model.parameters() if p.requires_grad]
+        if not params:
+            raise ValueError("the network has no trainable parameter (frozen backbone and head?)")
+        optimizer = MixedOptimizer(
+            params,
+            lr=float(optim["lr"]),
+            stiefel_lr=float(optim["stiefel_lr"]),
+            weight_decay=float(optim["weight_decay"]),
+        )
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer,
+            mode="min",
+            factor=float(optim["plateau_factor"]),
+            patience=int(optim["plateau_patience"]),
+        )
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {
+                "scheduler": scheduler,
+                "monitor": "val/loss",
+                "interval": "epoch",
+                "frequency": 1,
+            },
+        }
+
+    def on_train_epoch_start(self) -> None:
+        if self.split is not None:
+            self.split.freeze_prefix()  # Lightning put every module in train mode
+        optimizer = self.optimizers()
+        optimizer = getattr(optimizer, "optimizer", optimizer)
+        for name, lr in group_learning_rates(optimizer).items():
+            self.log(f"lr/{name}", lr, on_step=False, on_epoch=True, batch_size=1)
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["cov2pose"] = self.export_metadata()
+
+    def export_metadata(self) -> dict[str, Any]:
+        """Everything a user of the weights needs, as plain JSON types."""
+        from cov2pose.engine.checkpoint import FORMAT, FORMAT_VERSION
+
+        meta = {"format": FORMAT, "version": FORMAT_VERSION, **self.metadata}
+        meta.update(
+            config=self.cfg,
+            model_config=dict(self.model.config),
+            normalizer=self.normalizer.to_dict(),
+            epoch=self._epoch_or_zero(),
+            global_step=self._step_or_zero(),
+        )
+        metrics = {}
+        if self._trainer is not None:
+            for key, value in self.trainer.callback_metrics.items():
+                value = float(value)
+                if math.isfinite(value):
+                    metrics[key] = value
+        meta["metrics"] = metrics
+        return meta
+
+
+def group_learning_rates(optimizer: torch.optim.Optimizer) -> dict[str, float]:
+    """Learning rate of each parameter group, named ``stiefel`` / ``euclidean`` where the group says so."""
+    rates: dict[str, float] = {}
+    for i, group in enumerate(optimizer.param_groups):
+        kind = group.get("kind") or group.get("name")
+        if kind is None and "stiefel" in group:
+            kind = "stiefel" if group["stiefel"] else "euclidean"
+        name = str(kind) if kind is not None else f"group{i}"
+        if name in rates:
+            name = f"{name}{i}"
+        rates[name] = float(group["lr"])
+    return rates

@@ -1,0 +1,113 @@
+"""Plots people look at: training curves from Lightning's CSV log and ADD(-S) accuracy-threshold curves."""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+
+def read_metrics_csv(path: str | Path) -> dict[str, list[tuple[int, float]]]:
+    """Lightning CSVLogger ``metrics.csv`` as {metric: [(step, value), ...]} (empty cells skipped)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: metrics CSV not found")
+    series: dict[str, list[tuple[int, float]]] = defaultdict(list)
+    with path.open(newline="") as f:
+        for row in csv.DictReader(f):
+            step = int(float(row.get("step") or 0))
+            for key, value in row.items():
+                if key in ("step", "epoch") or value in (None, ""):
+                    continue
+                try:
+                    series[key].append((step, float(value)))
+                except ValueError:
+                    continue
+    return dict(series)
+
+
+def plot_training_curves(metrics_csv: str | Path, out_png: str | Path, title: str | None = None) -> Path:
+    """Loss parts, validation loss and ADD(-S), learning rates and ReEig lifted fractions over steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    series = read_metrics_csv(metrics_csv)
+    panels = [
+        ("loss", [k for k in series if k.startswith("train/") and not k.endswith("_step")], "log"),
+        ("validation", [k for k in series if k.startswith("val/") and "add" not in k], "log"),
+        ("ADD(-S) [%]", [k for k in series if k.startswith("val/") and "add" in k], "linear"),
+        ("learning rate", [k for k in series if k.startswith("lr/")], "log"),
+        ("ReEig lifted fraction", [k for k in series if k.startswith("reeig/")], "linear"),
+    ]
+    panels = [p for p in panels if p[1]]
+    if not panels:
+        raise ValueError(f"{metrics_csv}: no train/, val/, lr/ or reeig/ metrics to plot")
+    cols = min(3, len(panels))
+    rows = math.ceil(len(panels) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.3 * rows), squeeze=False)
+    for ax, (name, keys, scale) in zip(axes.flat, panels, strict=False):
+        for key in sorted(keys):
+            steps, values = zip(*series[key], strict=True)
+            positive = scale == "log" and min(values) > 0
+            ax.plot(steps, values, label=key, marker="." if len(steps) < 30 else None)
+            if positive:
+                ax.set_yscale("log")
+        ax.set_title(name)
+        ax.set_xlabel("step")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.axis("off")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png
+
+
+def plot_accuracy_curves(
+    relative_errors: Mapping[str, Sequence[float]],
+    out_png: str | Path,
+    max_fraction: float = 0.3,
+    title: str = "ADD(-S) accuracy vs threshold",
+) -> Path:
+    """Fraction of poses whose ADD(-S) error is below a threshold (x: threshold / diameter), per object.
+
+    ``relative_errors`` maps a label to ADD(-S) errors divided by the object diameter; the paper's metric is
+    the curve's value at 0.1 (marked).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    thresholds = np.linspace(0.0, max_fraction, 301)
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for label, errors in relative_errors.items():
+        errors = np.asarray(errors, dtype=np.float64)
+        if errors.size == 0:
+            continue
+        accuracy = (errors[None, :] < thresholds[:, None]).mean(axis=1) * 100.0
+        ax.plot(thresholds, accuracy, label=f"{label} ({(errors < 0.1).mean() * 100:.1f}% @ 0.1d)")
+    ax.axvline(0.1, color="grey", linestyle="--", linewidth=1)
+    ax.set_xlabel("threshold / object diameter")
+    ax.set_ylabel("correct poses [%]")
+    ax.set_ylim(0, 100)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+    return out_png

@@ -1,0 +1,95 @@
+from __future__ import annotations
+
+import json
+import pathlib
+import pickle
+
+import pytest
+import torch
+
+from cov2pose.engine.checkpoint import (
+    UnsafeCheckpointError,
+    load_state_dict,
+    read_metadata,
+    resolve_checkpoint,
+    safe_torch_load,
+    save_pose_model,
+)
+
+
+class _CreatesFile:
+    """Unpickling this object would create a file: the code a malicious checkpoint could run."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (pathlib.Path(self.path),))
+
+
+def _meta():
+    return {
+        "obj_id": 5,
+        "K": [[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]],
+        "input_size": [64, 96],
+        "normalizer": {"t_min": [0, 0, 0], "t_range": [1, 1, 1]},
+        "model_info": {"diameter": 100.0},
+    }
+
+
+def test_safetensors_round_trip_with_metadata(tmp_path):
+    net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Linear(4, 2))
+    path = save_pose_model(tmp_path / "best.safetensors", net, _meta())
+    state, meta = load_state_dict(path)
+    for key, value in net.state_dict().items():
+        assert torch.equal(state[key], value)
+    assert meta["obj_id"] == 5 and meta["K"][0][0] == 500.0 and meta["format"] == "cov2pose-model"
+    assert json.loads((tmp_path / "best.json").read_text())["input_size"] == [64, 96]
+    assert resolve_checkpoint(tmp_path) == path  # a run directory resolves to its best model
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_pickled_code_is_refused_and_never_run(tmp_path):
+    marker = tmp_path / "pwned"
+    evil = tmp_path / "evil.ckpt"
+    torch.save({"state_dict": {}, "cov2pose": {"format": "cov2pose-model"}, "x": _CreatesFile(marker)}, evil)
+    with pytest.raises(UnsafeCheckpointError, match=r"evil.ckpt: refused to load: the file contains pickled"):
+        safe_torch_load(evil)
+    with pytest.raises(UnsafeCheckpointError):
+        load_state_dict(evil)
+    assert not marker.exists()
+
+
+def test_plain_pickle_file_is_refused(tmp_path):
+    marker = tmp_path / "pwned"
+    evil = tmp_path / "model.pth"
+    evil.write_bytes(pickle.dumps({"weights": _CreatesFile(marker)}))
+    with pytest.raises(UnsafeCheckpointError, match="model.pth"):
+        safe_torch_load(evil)
+    assert not marker.exists()
+
+
+def test_tensor_only_torch_checkpoint_loads(tmp_path):
+    path = tmp_path / "ok.ckpt"
+    torch.save(
+        {"state_dict": {"model.w": torch.ones(2)}, "cov2pose": {"format": "cov2pose-model", "obj_id": 1}},
+        path,
+    )
+    state, meta = load_state_dict(path)
+    assert torch.equal(state["w"], torch.ones(2)) and meta["obj_id"] == 1
+
+
+def test_broken_files_give_clear_errors(tmp_path):
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"not a safetensors file")
+    with pytest.raises(ValueError, match="bad.safetensors: not a readable safetensors"):
+        read_metadata(bad)
+    with pytest.raises(FileNotFoundError, match="missing.safetensors"):
+        read_metadata(tmp_path / "missing.safetensors")
+    with pytest.raises(FileNotFoundError, match="without best.safetensors"):
+        resolve_checkpoint(tmp_path)
+    from safetensors.torch import save_file
+
+    save_file({"w": torch.ones(1)}, str(tmp_path / "foreign.safetensors"))
+    with pytest.raises(ValueError, match="without cov2pose metadata"):
+        read_metadata(tmp_path / "foreign.safetensors")

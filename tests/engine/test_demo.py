@@ -1,0 +1,49 @@
+"""`cov2pose demo --quick`: the whole pipeline through the command line, as the README runs it."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+
+def test_demo_quick_writes_every_output(tmp_path):
+    out = tmp_path / "demo"
+    env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "2"), "MPLBACKEND": "Agg"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "cov2pose.cli", "demo", "--out", str(out), "--quick", "--no-progress"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    for name in ("results.csv", "metrics.json", "report.md"):
+        assert (out / name).is_file(), name
+    assert (out / "data" / "models" / "models_info.json").is_file()
+    assert list((out / "data" / "test").glob("*/rgb/*.png"))
+    assert list((out / "run").glob("obj_*/best.safetensors"))
+    assert len(list((out / "vis").glob("*.png"))) >= 3
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) >= {"mean", "per_object"}
+    assert 0.0 <= metrics["mean"]["add(-s)"] <= 100.0
+    for obj_id, scores in metrics["per_object"].items():
+        assert obj_id.isdigit() and 0.0 <= scores["add(-s)"] <= 100.0
+    n_rows = len((out / "results.csv").read_text().strip().splitlines()) - 1
+    assert n_rows == sum(s["count"] for s in metrics["per_object"].values())
+    assert str(out / "report.md") in proc.stdout and "ADD(-S)" in proc.stdout
+
+    # a folder the demo did not write is refused, and left as it was
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    proc = subprocess.run(
+        [sys.executable, "-m", "cov2pose.cli", "demo", "--out", str(foreign), "--quick"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "not written by `cov2pose demo`" in proc.stderr
+    assert (foreign / "notes.txt").read_text() == "keep me"

@@ -1,0 +1,182 @@
+"""Train a few steps on a tiny generated dataset, evaluate, predict, resume; faults keep good checkpoints."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+
+import lightning.pytorch as pl
+import numpy as np
+import pytest
+import torch
+
+from cov2pose.engine.checkpoint import load_state_dict, read_metadata
+from cov2pose.engine.evaluation import evaluate
+from cov2pose.engine.prediction import predict
+from cov2pose.engine.training import train
+
+
+def _test_images(root):
+    return sorted((root / "test").glob("*/rgb/*.png"))
+
+
+def _scene_K(root, split="train_pbr"):
+    scene = sorted((root / split).iterdir())[0]
+    cameras = json.loads((scene / "scene_camera.json").read_text())
+    return np.asarray(next(iter(cameras.values()))["cam_K"]).reshape(3, 3)
+
+
+def test_train_evaluate_predict(tiny_cfg, tiny_dataset, tmp_path):
+    cfg = tiny_cfg()
+    [result] = train(cfg)
+    assert result.status == "finished", result.message
+    meta = read_metadata(result.best)
+    info = json.loads((tiny_dataset / "models" / "models_info.json").read_text())["1"]
+    assert meta["obj_id"] == 1 and meta["dataset"] == "synthetic"
+    np.testing.assert_allclose(meta["K"], _scene_K(tiny_dataset))
+    assert meta["input_size"] == [64, 96] and meta["image_size"] == [96, 128]
+    assert meta["model_info"]["diameter"] == pytest.approx(info["diameter"])
+    assert meta["model_info"]["symmetric"] is False
+    assert set(meta["normalizer"]) >= {"t_min", "t_range"}
+    assert meta["config"]["model"]["backbone"] == "efficientnet_lite0"
+    assert (result.run_dir / "normalizer.json").is_file()
+    assert (result.run_dir / "checkpoints" / "last.ckpt").is_file()
+
+    # logs: loss parts, both learning rates, validation ADD(-S), ReEig lifted fractions; TensorBoard events
+    [metrics_csv] = (result.run_dir / "logs" / "csv").glob("version_*/metrics.csv")
+    header = next(csv.reader(metrics_csv.open()))
+    for key in (
+        "train/loss_step",
+        "train/rotation_step",
+        "train/translation_step",
+        "train/regularizer_step",
+        "val/loss",
+        "val/add_s",
+        "lr/stiefel",
+        "lr/euclidean",
+        "reeig/lifted_0",
+    ):
+        assert key in header, key
+    assert list((result.run_dir / "logs" / "tensorboard").glob("version_*/events.out.tfevents.*"))
+    assert (result.run_dir / "curves.png").is_file()
+
+    out = tmp_path / "eval"
+    metrics = evaluate(cfg["trainer"]["out_dir"], tiny_dataset, out, progress=False)
+    n_test = len(_test_images(tiny_dataset))
+    rows = list(csv.reader((out / "results.csv").open()))
+    assert rows[0] == ["scene_id", "im_id", "obj_id", "score", "R", "t", "time"] and len(rows) == n_test + 1
+    written = json.loads((out / "metrics.json").read_text())
+    assert written == metrics
+    assert set(written["per_object"]) == {"1"} and 0.0 <= written["mean"]["add(-s)"] <= 100.0
+    assert written["per_object"]["1"]["count"] == n_test
+    assert "| ADD(-S) |" in (out / "report.md").read_text()
+    assert list((out / "vis").glob("obj000001_*.png")) and (out / "vis" / "accuracy_curves.png").is_file()
+
+    # predict on the raw test images agrees with evaluate (same checkpoint, same preprocessing)
+    pred_rows = predict(
+        result.best,
+        [tiny_dataset / "test" / "000000" / "rgb"],
+        tmp_path / "pred.csv",
+        vis_dir=tmp_path / "pvis",
+        progress=False,
+    )
+    assert len(pred_rows) == n_test and len(list((tmp_path / "pvis").glob("*.png"))) == n_test
+    from cov2pose.data.results import read_results_csv
+
+    evaluated = {(r["scene_id"], r["im_id"]): r for r in read_results_csv(out / "results.csv")}
+    for row in read_results_csv(tmp_path / "pred.csv"):
+        np.testing.assert_allclose(row["R"], evaluated[(0, row["im_id"])]["R"], atol=1e-5)
+        np.testing.assert_allclose(row["t"], evaluated[(0, row["im_id"])]["t"], rtol=1e-5)
+
+
+def test_existing_run_is_not_overwritten(tiny_cfg):
+    cfg = tiny_cfg("trainer.max_epochs=1", "trainer.limit_train_batches=1", "trainer.limit_val_batches=1")
+    [result] = train(cfg)
+    before = result.best.read_bytes()
+    with pytest.raises(FileExistsError, match="trainer.resume=auto"):
+        train(cfg)
+    assert result.best.read_bytes() == before
+
+
+def _weights(path):
+    state, meta = load_state_dict(path)
+    return state, meta
+
+
+def test_resumed_run_continues_where_it_stopped(tiny_cfg, tmp_path):
+    # the paper's path: the backbone trains too; a 1 + 1 epoch run must equal a 2 epoch run
+    extra = ["trainer.limit_train_batches=3"]
+    [full] = train(tiny_cfg(f"trainer.out_dir={tmp_path / 'full'}", "trainer.max_epochs=2", *extra))
+    [first] = train(tiny_cfg(f"trainer.out_dir={tmp_path / 'split'}", "trainer.max_epochs=1", *extra))
+    [second] = train(
+        tiny_cfg(
+            f"trainer.out_dir={tmp_path / 'split'}", "trainer.max_epochs=2", "trainer.resume=auto", *extra
+        )
+    )
+    assert first.status == second.status == full.status == "finished"
+    state_full, meta_full = _weights(full.last)
+    state_split, meta_split = _weights(second.last)
+    assert meta_split["epoch"] == meta_full["epoch"] == 1
+    assert meta_split["global_step"] == meta_full["global_step"] > 0
+    for key, value in state_full.items():
+        torch.testing.assert_close(state_split[key], value, rtol=1e-5, atol=1e-6, msg=key)
+
+
+class _SendAt(pl.Callback):
+    """Stops training mid-epoch the way a user or a scheduler would."""
+
+    def __init__(self, step, how):
+        self.step, self.how = step, how
+
+    def on_train_batch_end(self, trainer, *args):
+        if trainer.global_step == self.step:
+            if self.how == "sigterm":
+                os.kill(os.getpid(), signal.SIGTERM)
+            else:
+                raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("how", ["sigterm", "ctrl-c"])
+def test_interrupt_leaves_a_resumable_checkpoint(tiny_cfg, how):
+    cfg = tiny_cfg("trainer.max_epochs=2", "model.freeze_backbone=true", "data.cache_features=true")
+    previous = signal.getsignal(signal.SIGTERM)
+    [stopped] = train(cfg, callbacks=[_SendAt(7, how)])
+    assert signal.getsignal(signal.SIGTERM) == previous  # Lightning's handler is removed again
+    assert stopped.status == "interrupted" and "trainer.resume=auto" in stopped.message
+    ckpt = stopped.run_dir / "checkpoints" / "last.ckpt"
+    assert torch.load(ckpt, weights_only=True)["global_step"] == 7
+    cfg["trainer"]["resume"] = "auto"
+    [resumed] = train(cfg)
+    assert resumed.status == "finished"
+    steps_per_epoch = -(-read_metadata(resumed.last)["train_size"] // cfg["trainer"]["batch_size"])
+    assert read_metadata(resumed.last)["global_step"] == 2 * steps_per_epoch
+
+
+class _Poison(pl.Callback):
+    """From the second epoch on, NaN weights (a diverged optimizer) or NaN targets (a NaN loss)."""
+
+    def __init__(self, what):
+        self.what = what
+
+    def on_train_epoch_start(self, trainer, module):
+        if trainer.current_epoch == 1:
+            with torch.no_grad():
+                if self.what == "weights":
+                    for p in module.model.head.parameters():
+                        p.fill_(float("nan"))
+                else:
+                    module.t_min.fill_(float("nan"))
+
+
+@pytest.mark.parametrize("what", ["weights", "loss"])
+def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tiny_cfg, what):
+    cfg = tiny_cfg("trainer.max_epochs=3", "model.freeze_backbone=true", "data.cache_features=true")
+    [result] = train(cfg, callbacks=[_Poison(what)])
+    assert result.status == "diverged"
+    assert "became nan" in result.message.lower() and "epoch 1" in result.message
+    for path in (result.best, result.last):
+        state, meta = load_state_dict(path)
+        assert meta["epoch"] == 0
+        assert all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point())

@@ -1,0 +1,143 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from cov2pose.engine.lightning_module import (
+    NonFiniteLossError,
+    PoseLitModule,
+    add_distances,
+    forward_pose,
+    group_learning_rates,
+)
+from cov2pose.pose import TranslationNormalizer, random_rotation
+
+
+@pytest.fixture(scope="module")
+def tiny_model():
+    from cov2pose.models import build_model
+
+    torch.manual_seed(0)
+    return build_model(
+        {
+            "backbone": "efficientnet_lite0",
+            "pretrained": False,
+            "input_size": [64, 96],
+            "head_dtype": "float64",
+        }
+    ).eval()
+
+
+def _module(model, cfg=None):
+    cfg = cfg or {
+        "optim": {
+            "lr": 1e-3,
+            "stiefel_lr": 1e-2,
+            "weight_decay": 0.0,
+            "plateau_factor": 0.5,
+            "plateau_patience": 4,
+        }
+    }
+    normalizer = TranslationNormalizer(t_min=[-50.0, -50.0, 300.0], t_range=[100.0, 100.0, 200.0])
+    return PoseLitModule(model, cfg, normalizer, points=torch.randn(50, 3) * 30, diameter=100.0)
+
+
+def test_cached_features_give_the_same_output_as_images(tiny_model):
+    images = torch.randn(2, 3, 64, 96)
+    with torch.no_grad():
+        direct = forward_pose(tiny_model, {"image": images})
+        cached = forward_pose(tiny_model, {"features": tiny_model.backbone(images)})
+    for key in ("R", "t"):
+        torch.testing.assert_close(direct[key], cached[key], rtol=0, atol=0)
+
+
+def test_add_distances_match_the_metrics_module():
+    from cov2pose.metrics import add_batch, adi_batch
+
+    gen = torch.Generator().manual_seed(0)
+    points = torch.randn(200, 3, generator=gen, dtype=torch.float64) * 40
+    R1, R2 = (
+        random_rotation(4, generator=gen, dtype=torch.float64),
+        random_rotation(4, generator=gen, dtype=torch.float64),
+    )
+    t1 = torch.randn(4, 3, generator=gen, dtype=torch.float64) * 10 + torch.tensor([0, 0, 500.0])
+    t2 = t1 + torch.randn(4, 3, generator=gen, dtype=torch.float64) * 5
+    np.testing.assert_allclose(
+        add_distances(R1, t1, R2, t2, points, symmetric=False).numpy(),
+        add_batch(R1.numpy(), t1.numpy(), R2.numpy(), t2.numpy(), points.numpy()),
+        rtol=1e-10,
+    )
+    np.testing.assert_allclose(
+        add_distances(R1, t1, R2, t2, points, symmetric=True).numpy(),
+        adi_batch(R1.numpy(), t1.numpy(), R2.numpy(), t2.numpy(), points.numpy()),
+        rtol=1e-10,
+    )
+
+
+def test_nan_loss_raises_a_clear_error(tiny_model):
+    module = _module(tiny_model)
+    with pytest.raises(NonFiniteLossError, match=r"training loss became nan.*checkpoints written before"):
+        module._stop_if_not_finite(torch.tensor(float("nan")))
+    module._stop_if_not_finite(torch.tensor(1.0))  # a finite loss passes
+
+
+def test_training_step_normalises_targets_and_logs_parts(tiny_model):
+    module = _module(tiny_model)
+    logged = {}
+    module.log = lambda name, value, **kw: logged.__setitem__(name, value)
+    batch = {
+        "image": torch.randn(2, 3, 64, 96),
+        "R": torch.eye(3).expand(2, 3, 3).clone(),
+        "t": torch.tensor([[0.0, 0.0, 400.0], [10.0, -5.0, 450.0]]),
+    }
+    loss = module.training_step(batch, 0)
+    assert torch.isfinite(loss)
+    assert {"train/loss", "train/rotation", "train/translation", "train/regularizer"} <= set(logged)
+    assert any(k.startswith("reeig/lifted_") for k in logged)
+    out = forward_pose(tiny_model, batch)
+    t_norm = (batch["t"] - module.t_min) / module.t_range
+    expected = tiny_model.head.compute_loss(out, batch["R"], t_norm)["translation"]
+    torch.testing.assert_close(logged["train/translation"], expected.detach().float())
+
+
+def test_optimizer_has_a_stiefel_and_a_euclidean_group_and_plateau_scheduler(tiny_model):
+    module = _module(tiny_model)
+    conf = module.configure_optimizers()
+    rates = group_learning_rates(conf["optimizer"])
+    assert rates == {"euclidean": 1e-3, "stiefel": 1e-2}
+    scheduler = conf["lr_scheduler"]["scheduler"]
+    assert isinstance(scheduler, torch.optim.lr_scheduler.ReduceLROnPlateau)
+    assert conf["lr_scheduler"]["monitor"] == "val/loss"
+    for _ in range(6):  # patience 4: the fifth epoch without improvement halves both groups
+        scheduler.step(1.0)
+    assert group_learning_rates(conf["optimizer"]) == {"euclidean": 5e-4, "stiefel": 5e-3}
+
+
+def test_backbone_split_prefix_then_suffix_is_the_backbone(tiny_model):
+    from cov2pose.engine.backbone_split import BackboneSplit
+
+    split = BackboneSplit(tiny_model.backbone, 2)
+    images = torch.randn(2, 3, 64, 96)
+    with torch.no_grad():
+        whole = tiny_model.backbone(images)
+        parts = split.suffix(split.prefix(images))
+        cached = forward_pose(tiny_model, {"features": split.prefix(images)}, split)
+        direct = forward_pose(tiny_model, {"image": images})
+    torch.testing.assert_close(parts, whole, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(cached["R"], direct["R"], rtol=1e-5, atol=1e-5)
+    split.freeze_prefix()
+    frozen = {id(p) for m in split.prefix_modules for p in m.parameters()}
+    trainable = {id(p) for p in tiny_model.backbone.parameters() if p.requires_grad}
+    assert frozen and trainable and not frozen & trainable
+    assert {id(p) for p in tiny_model.backbone.model.conv_head.parameters()} <= trainable
+    tiny_model.backbone.requires_grad_(True)  # leave the shared fixture as it was
+
+
+def test_backbone_split_refuses_other_backbones_and_bad_counts(tiny_model):
+    from cov2pose.engine.backbone_split import BackboneSplit
+
+    with pytest.raises(ValueError, match=r"trainable_stages=9: expected an integer in \[0, 7\]"):
+        BackboneSplit(tiny_model.backbone, 9)
+    with pytest.raises(ValueError, match="EfficientNet/MobileNet-style"):
+        BackboneSplit(torch.nn.Linear(2, 2), 1)
