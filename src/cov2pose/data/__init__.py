@@ -11,7 +11,7 @@ Submodules (imported on first use, so ``import cov2pose.data`` stays cheap):
 
 from __future__ import annotations
 
-import importlib
+from cov2pose._lazy import lazy_exports
 
 _LAZY = {
     "BOPObjectDataset": "cov2pose.data.bop",
@@ -32,7 +32,4 @@ _LAZY = {
 __all__ = sorted(_LAZY)
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'cov2pose.data' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY)

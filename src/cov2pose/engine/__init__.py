@@ -12,7 +12,7 @@ Names are imported on first use, so ``import cov2pose.engine`` stays cheap.
 
 from __future__ import annotations
 
-import importlib
+from cov2pose._lazy import lazy_exports
 
 _LAZY = {
     "load_config": "cov2pose.engine.config",
@@ -33,7 +33,4 @@ _LAZY = {
 __all__ = sorted(_LAZY)
 
 
-def __getattr__(name: str):
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'cov2pose.engine' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY)

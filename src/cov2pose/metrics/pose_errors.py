@@ -62,14 +62,20 @@ def adi(R_est, t_est, R_gt, t_gt, pts) -> float:
     return float(dist.mean())
 
 
-def add_batch(R_est, t_est, R_gt, t_gt, pts) -> np.ndarray:
-    """ADD of N poses: rotations (N, 3, 3), translations (N, 3) -> (N,) errors."""
+def _pose_pairs(R_est, t_est, R_gt, t_gt):
+    """Checked (N, 3, 3) / (N, 3) estimated and true poses, the same N for both."""
     R_est, t_est = _poses(R_est, t_est, "est")
     R_gt, t_gt = _poses(R_gt, t_gt, "gt")
     if len(R_est) != len(R_gt):
         raise ValueError(
             f"R_est and R_gt: expected the same number of poses, got {len(R_est)} and {len(R_gt)}"
         )
+    return R_est, t_est, R_gt, t_gt
+
+
+def add_batch(R_est, t_est, R_gt, t_gt, pts) -> np.ndarray:
+    """ADD of N poses: rotations (N, 3, 3), translations (N, 3) -> (N,) errors."""
+    R_est, t_est, R_gt, t_gt = _pose_pairs(R_est, t_est, R_gt, t_gt)
     pts = _points(pts)
     diff = np.einsum("pj,nij->npi", pts, R_est - R_gt) + (t_est - t_gt)[:, None, :]
     return np.linalg.norm(diff, axis=-1).mean(axis=1)
@@ -77,12 +83,7 @@ def add_batch(R_est, t_est, R_gt, t_gt, pts) -> np.ndarray:
 
 def adi_batch(R_est, t_est, R_gt, t_gt, pts) -> np.ndarray:
     """ADI of N poses: rotations (N, 3, 3), translations (N, 3) -> (N,) errors."""
-    R_est, t_est = _poses(R_est, t_est, "est")
-    R_gt, t_gt = _poses(R_gt, t_gt, "gt")
-    if len(R_est) != len(R_gt):
-        raise ValueError(
-            f"R_est and R_gt: expected the same number of poses, got {len(R_est)} and {len(R_gt)}"
-        )
+    R_est, t_est, R_gt, t_gt = _pose_pairs(R_est, t_est, R_gt, t_gt)
     pts = _points(pts)
     # Moving both clouds by the inverse estimated pose keeps every distance and turns the estimated cloud
     # into the model itself, so one KD-tree of the model serves all N poses.

@@ -135,7 +135,11 @@ class RenderResult:
 
 def create_context():
     """A standalone moderngl context on EGL (headless; Mesa llvmpipe on machines without a GPU)."""
+    # torchvision's native libraries segfault when first loaded into a process that already holds a Mesa
+    # EGL context (seen with torch 2.14.1 / torchvision 0.29.1), and the same process may train next
+    # (`cov2pose demo`, a test session): load them before the context exists.
     import moderngl
+    import torchvision  # noqa: F401
 
     try:
         return moderngl.create_context(

@@ -8,7 +8,7 @@ Names are imported lazily so that ``cov2pose --help`` does not pay for trimesh /
 
 from __future__ import annotations
 
-import importlib
+from cov2pose._lazy import lazy_exports
 
 _EXPORTS = {
     "generate_dataset": "cov2pose.data.synthetic.generator",
@@ -25,11 +25,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
