@@ -74,7 +74,7 @@ def head_pass(head, features: torch.Tensor, R_gt, t_gt):
         "t": out["t"].detach().double(),
         "g_features": features.grad.double(),
         "g_weights": [b.weight.grad.double() for b in head.spdnet.bimap_layers],
-        "lifted": head.lifted_fractions(),
+        "lifted": [layer.last_lifted_fraction for layer in head.reeig_layers],
     }
 
 
@@ -154,7 +154,9 @@ def train_losses(head, features, R_gt, t_gt, steps: int, stiefel_lr: float) -> t
         loss.backward()
         opt.step()
         losses.append(loss.item())
-        lifted_max = [max(a, b) for a, b in zip(lifted_max, head.lifted_fractions(), strict=True)]
+        lifted_max = [
+            max(a, layer.last_lifted_fraction) for a, layer in zip(lifted_max, head.reeig_layers, strict=True)
+        ]
     return np.array(losses), lifted_max
 
 

@@ -155,7 +155,7 @@ def main() -> int:
             first = name if label == "forward" else ""
             print(f"{first:34s} {label:8s} {timings['ours']:9.2f} {timings['plain']:9.2f} {ratio:6.2f}")
         grads_ours = forward_backward(ours, x, upstream)
-        lifted = ", ".join(f"{f:.3f}" for f in ours.lifted_fractions)
+        lifted = ", ".join(f"{layer.last_lifted_fraction:.3f}" for layer in ours.reeig_layers)
         grads_plain = forward_backward(plain, x, upstream)
         grad_reference = forward_backward(reference, x.double(), upstream.double())[0]
         notes.append(

@@ -7,11 +7,10 @@ import torch
 from cov2pose.engine.lightning_module import (
     NonFiniteLossError,
     PoseLitModule,
-    add_distances,
     forward_pose,
     group_learning_rates,
 )
-from cov2pose.pose import TranslationNormalizer, random_rotation
+from cov2pose.pose import TranslationNormalizer, add_distances, random_rotation
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +51,7 @@ def test_cached_features_give_the_same_output_as_images(tiny_model):
         torch.testing.assert_close(direct[key], cached[key], rtol=0, atol=0)
 
 
-def test_add_distances_match_the_metrics_module():
+def test_torch_add_distances_match_the_metrics_module():
     from cov2pose.metrics import add_batch, adi_batch
 
     gen = torch.Generator().manual_seed(0)

@@ -5,6 +5,7 @@ import pytest
 from scipy.spatial.distance import cdist
 from scipy.spatial.transform import Rotation
 
+from cov2pose.data.bop import symmetric_obj_ids
 from cov2pose.metrics import (
     add,
     add_batch,
@@ -14,7 +15,6 @@ from cov2pose.metrics import (
     adi,
     adi_batch,
     is_pose_correct,
-    symmetric_obj_ids,
 )
 
 

@@ -214,14 +214,14 @@ def test_gap_mlp_works_on_maps_and_tokens():
     head_tok = build_head("gap_mlp", (10, 8))
     assert head_map(_features((2, 8, 3, 3)))["R"].shape == (2, 3, 3)
     assert head_tok(_features((2, 10, 8)))["R"].shape == (2, 3, 3)
-    assert head_map.reeig_layers == [] and head_map.lifted_fractions() == []
+    assert head_map.reeig_layers == []
 
 
 def test_reeig_lifted_fraction_is_reported():
     # rank-deficient input (2 channels over 9 positions): the first ReEig must lift eigenvalues
     head = build_head("spd", (2, 3, 3), spd_dims=[9, 8, 4])
     head(_features((1, 2, 3, 3)))
-    fractions = head.lifted_fractions()
+    fractions = [layer.last_lifted_fraction for layer in head.reeig_layers]
     assert len(fractions) == 2 and fractions[0] > 0.5
 
 

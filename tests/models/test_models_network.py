@@ -47,7 +47,7 @@ def test_gradients_reach_backbone_and_head(tiny_model):
     for bimap in tiny_model.head.spdnet.bimap_layers:
         assert bimap.weight.grad is not None and torch.isfinite(bimap.weight.grad).all()
         assert bimap.weight.grad.abs().sum() > 0
-    assert set(tiny_model.lifted_fractions()) == {"reeig/0", "reeig/1"}
+    assert [type(layer).__name__ for layer in tiny_model.reeig_layers] == ["ReEig", "ReEig"]
 
 
 def test_forward_is_the_composition_of_the_parts(tiny_model):

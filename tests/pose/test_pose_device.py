@@ -7,11 +7,11 @@ import torch
 
 from cov2pose.pose import (
     TranslationNormalizer,
+    add_distances,
     decode_pose,
     decode_pose_euler,
     encode_pose,
     encode_pose_euler,
-    point_matching_loss,
     pose_loss,
     random_rotation,
     rotation_from_axis_angle,
@@ -41,7 +41,7 @@ def test_pose_pipeline_on_cuda_matches_cpu():
             R3,
             t3,
             rotation_to_quaternion(Rd),
-            point_matching_loss(Rd, td, Rd, td + 0.1, pts.to(device), symmetric=True),
+            add_distances(Rd, td, Rd, td + 0.1, pts.to(device), symmetric=True).mean(),
             symmetric_rotation_loss(Rd, Rd @ syms.to(device), syms.to(device)),
             norm.normalize(td),
         ]

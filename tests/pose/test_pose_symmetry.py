@@ -8,8 +8,8 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from cov2pose.pose import (
+    add_distances,
     geodesic_distance,
-    point_matching_loss,
     random_rotation,
     rotation_from_axis_angle,
     symmetric_rotation_loss,
@@ -45,12 +45,12 @@ def brute_force_add(R, t, R_gt, t_gt, pts, symmetric):
 
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("symmetric", [False, True])
-def test_point_matching_loss_against_brute_force(dtype, symmetric):
+def test_add_distances_against_brute_force(dtype, symmetric):
     g = torch.Generator().manual_seed(0)
     R, R_gt = random_rotation(2, 4, generator=g, dtype=dtype)
     t, t_gt = torch.randn(2, 4, 3, generator=g, dtype=torch.float64).to(dtype)
     pts = box_points(dtype)
-    got = point_matching_loss(R, t, R_gt, t_gt, pts, symmetric=symmetric)
+    got = add_distances(R, t, R_gt, t_gt, pts, symmetric=symmetric).mean()
     expected = brute_force_add(R, t, R_gt, t_gt, pts, symmetric)
     np.testing.assert_allclose(float(got), expected, rtol=1e-5 if dtype == torch.float32 else 1e-12)
 
@@ -61,11 +61,11 @@ def test_add_s_zero_for_symmetry_element_but_add_is_not():
     t_gt = torch.randn(3, 3, generator=g, dtype=torch.float64)
     R = R_gt @ box_symmetries(torch.float64)  # each batch element flipped about a different axis
     pts = box_points(torch.float64)
-    assert float(point_matching_loss(R, t_gt, R_gt, t_gt, pts, symmetric=True)) < 1e-12
-    assert float(point_matching_loss(R, t_gt, R_gt, t_gt, pts, symmetric=False)) > 1.0
+    assert float(add_distances(R, t_gt, R_gt, t_gt, pts, symmetric=True).mean()) < 1e-12
+    assert float(add_distances(R, t_gt, R_gt, t_gt, pts, symmetric=False).mean()) > 1.0
 
 
-def test_point_matching_loss_per_sample_points_and_finite_gradient_at_zero():
+def test_add_distances_per_sample_points_and_finite_gradient_at_zero():
     g = torch.Generator().manual_seed(2)
     R_gt = random_rotation(2, generator=g, dtype=torch.float64)
     t_gt = torch.randn(2, 3, generator=g, dtype=torch.float64)
@@ -73,7 +73,7 @@ def test_point_matching_loss_per_sample_points_and_finite_gradient_at_zero():
     for symmetric in (False, True):
         R = R_gt.clone().requires_grad_(True)
         t = t_gt.clone().requires_grad_(True)
-        loss = point_matching_loss(R, t, R_gt, t_gt, pts, symmetric=symmetric)
+        loss = add_distances(R, t, R_gt, t_gt, pts, symmetric=symmetric).mean()
         loss.backward()
         assert float(loss.detach()) < 1e-12
         assert torch.isfinite(R.grad).all() and torch.isfinite(t.grad).all()
@@ -115,6 +115,6 @@ def test_symmetry_losses_bad_shapes():
     with pytest.raises(ValueError, match=r"\(K, 3, 3\)"):
         symmetric_rotation_loss(R, R, torch.eye(3))
     with pytest.raises(ValueError, match=r"\(\.\.\., P, 3\)"):
-        point_matching_loss(R, t, R, t, torch.zeros(3))
+        add_distances(R, t, R, t, torch.zeros(3)).mean()
     with pytest.raises(ValueError, match=r"\(\.\.\., 3\)"):
-        point_matching_loss(R, t, R, t, torch.zeros(5, 2))
+        add_distances(R, t, R, t, torch.zeros(5, 2)).mean()

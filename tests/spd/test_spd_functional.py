@@ -14,7 +14,7 @@ from spd_testing import (
     with_spectrum,
 )
 
-from cov2pose.spd import expeig, invsqrtm, logeig, reeig, reeig_with_lifted_fraction, sqrtm
+from cov2pose.spd import ReEig, expeig, invsqrtm, logeig, reeig, sqrtm
 from cov2pose.spd._checks import sym
 
 EPS = 1e-4
@@ -123,9 +123,10 @@ def test_reeig_forward_lifts_exactly_the_small_eigenvalues(case):
 
 def test_reeig_shortcut_is_identity_when_all_eigenvalues_exceed_eps():
     x = with_spectrum([2e-4, 1.0, 2.0, 3.0], seed=12)
-    y, fraction = reeig_with_lifted_fraction(x, EPS)
+    layer = ReEig(EPS)
+    y = layer(x)
     assert torch.equal(y, x)
-    assert fraction == 0.0
+    assert layer.last_lifted_fraction == 0.0
     xr = x.clone().requires_grad_(True)
     g = random_symmetric(4, seed=13)
     (grad,) = torch.autograd.grad((reeig(xr, EPS) * g).sum(), xr)
@@ -149,9 +150,12 @@ def test_lifted_fraction_counts_eigenvalues_below_eps():
     x = torch.stack([deficient, with_spectrum([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], seed=16)])
     expected = float((torch.linalg.eigvalsh(x) < EPS).sum()) / x[..., 0].numel()
     assert expected == pytest.approx(4 / 12)
-    for use_shortcut in (True, False):
-        _, fraction = reeig_with_lifted_fraction(x, EPS, use_shortcut=use_shortcut)
-        assert fraction == pytest.approx(expected)
+    layer = ReEig(EPS)
+    layer(x)  # the Cholesky shortcut passes the full-rank matrix, the eigendecomposition counts the other
+    assert layer.last_lifted_fraction == pytest.approx(expected)
+    layer(deficient)  # every matrix rank-deficient: the next batch skips the shortcut
+    layer(x)  # ... and counts both matrices by eigendecomposition
+    assert layer.last_lifted_fraction == pytest.approx(expected)
 
 
 def test_shortcut_and_eig_path_agree_on_a_mixed_batch():

@@ -58,4 +58,4 @@ def test_spdnet_forward_backward_never_nan(kinds, seed, scale_exponent, dtype):
     assert torch.isfinite(x.grad).all()
     for bimap in net.bimap_layers:
         assert torch.isfinite(bimap.weight.grad).all()
-    assert all(0.0 <= f <= 1.0 for f in net.lifted_fractions)
+    assert all(0.0 <= layer.last_lifted_fraction <= 1.0 for layer in net.reeig_layers)

@@ -127,8 +127,9 @@ def test_spdnet_structure_and_forward():
         w = bimap.weight.detach()
         expected = reeig(w.T @ expected @ w, 1e-3, use_shortcut=False)
     torch.testing.assert_close(net(x), expected, rtol=1e-10, atol=1e-12)
-    assert all(isinstance(f, float) for f in net.lifted_fractions)
-    assert net.lifted_fractions[0] > 0  # rank 3 input reduced to 6 x 6: three eigenvalues lifted
+    lifted = [layer.last_lifted_fraction for layer in net.reeig_layers]
+    assert all(isinstance(f, float) for f in lifted)
+    assert lifted[0] > 0  # rank 3 input reduced to 6 x 6: three eigenvalues lifted
 
 
 @pytest.mark.parametrize("dims", [[4], [4, 5], [4, 0], [4.0, 2]])

@@ -3,6 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cov2pose.render import project_points
 from cov2pose.viz import (
     BLUE,
     BOX_EDGES,
@@ -12,7 +13,6 @@ from cov2pose.viz import (
     box_corners_from_points,
     draw_box,
     draw_pose_boxes,
-    object_to_pixels,
     save_pose_visualisation,
 )
 
@@ -45,7 +45,7 @@ def test_corners_from_points_and_models_info_agree():
 def test_projection_matches_the_pinhole_closed_form():
     corners = box_corners([-20, -10, -5], [20, 10, 5])
     R, t = np.eye(3), np.array([5.0, -3.0, 400.0])
-    px = object_to_pixels(corners, R, t, K)
+    px = project_points(corners, K, R, t)
     cam = corners + t
     expected = np.stack([500 * cam[:, 0] / cam[:, 2] + 160, 500 * cam[:, 1] / cam[:, 2] + 120], axis=1)
     np.testing.assert_allclose(px, expected, rtol=1e-12)
@@ -61,7 +61,7 @@ def test_draw_box_colours_the_projected_corners_and_edges_only(angle):
     corners = box_corners([-40, -30, -20], [40, 30, 20])
     R, t = _rotation_z(angle), np.array([0.0, 0.0, 500.0])
     image = np.zeros((240, 320, 3), np.uint8)
-    px = object_to_pixels(corners, R, t, K)
+    px = project_points(corners, K, R, t)
     draw_box(image, px, BLUE, thickness=1)
     for u, v in px:  # every corner pixel is drawn, in blue
         pixel = image[int(round(v)), int(round(u))]
@@ -81,8 +81,8 @@ def test_prediction_blue_ground_truth_green():
     t_gt, t_pred = np.array([-60.0, 0.0, 500.0]), np.array([60.0, 0.0, 500.0])
     out = draw_pose_boxes(image, K, corners, [(np.eye(3), t_gt, GREEN), (np.eye(3), t_pred, BLUE)], 1)
     assert image.sum() == 0  # the input is not modified
-    u_gt, v_gt = object_to_pixels(corners, np.eye(3), t_gt, K)[0]
-    u_pr, v_pr = object_to_pixels(corners, np.eye(3), t_pred, K)[0]
+    u_gt, v_gt = project_points(corners, K, np.eye(3), t_gt)[0]
+    u_pr, v_pr = project_points(corners, K, np.eye(3), t_pred)[0]
     assert tuple(out[int(round(v_gt)), int(round(u_gt))])[1] > 100
     assert out[int(round(v_gt)), int(round(u_gt)), 2] == 0
     assert out[int(round(v_pr)), int(round(u_pr)), 2] > 100
@@ -92,7 +92,7 @@ def test_prediction_blue_ground_truth_green():
 def test_corner_behind_the_camera_is_skipped_not_drawn_wrongly():
     corners = box_corners([-40, -30, -600], [40, 30, 20])
     image = np.zeros((240, 320, 3), np.uint8)
-    px = object_to_pixels(corners, np.eye(3), np.array([0.0, 0.0, 500.0]), K)
+    px = project_points(corners, K, np.eye(3), np.array([0.0, 0.0, 500.0]))
     assert np.isnan(px).any()
     draw_box(image, px, BLUE)
     assert image.sum() > 0  # edges between visible corners are still drawn

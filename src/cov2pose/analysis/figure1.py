@@ -9,7 +9,7 @@ flat, with an ImageNet-pretrained EfficientNet-B6 and no pose training.
     python -m cov2pose.analysis.figure1 --data DATA/lm --split train --obj-id 1 --out fig1/
 
 writes ``fig1/figure1.png`` and ``fig1/figure1.json``. The functional core (``se3_distance``,
-``log_euclidean_distances``, ``bin_by_pose_distance``...) works on tensors and is usable on its own.
+``pairwise_log_euclidean``, ``bin_by_pose_distance``...) works on tensors and is usable on its own.
 
 SE(3) distance: the product metric sqrt(theta^2 + (|t1 - t2| / translation_scale)^2), theta the SO(3)
 geodesic angle in radians; ``translation_scale`` (default: the median pairwise translation distance of the
@@ -188,23 +188,21 @@ def plot_alignment(result: dict, path: str | Path, title: str = "Pose-representa
     return path
 
 
-@torch.no_grad()
-def extract_features(backbone, dataset, batch_size: int = 8, max_images: int | None = None, progress=True):
-    """Backbone features (M, C, h, w) and poses R (M, 3, 3), t (M, 3) of (up to max_images of) a dataset."""
-    from tqdm import tqdm
+def features_and_poses(backbone, dataset, batch_size: int = 8, max_images: int | None = None, progress=True):
+    """Backbone features (M, C, h, w) and poses R (M, 3, 3), t (M, 3) of (up to ``max_images``, evenly
+    spread) images of a dataset with ``poses()``, such as :class:`~cov2pose.data.bop.BOPObjectDataset`."""
+    from cov2pose.models.features import extract_features
 
     n = len(dataset) if max_images is None else min(len(dataset), max_images)
-    picks = np.linspace(0, len(dataset) - 1, n).round().astype(int) if n < len(dataset) else range(n)
-    backbone.eval()
-    feats, rotations, translations, batch = [], [], [], []
-    for index in tqdm(list(picks), desc="features", unit="image", disable=not progress):
-        batch.append(dataset[int(index)])
-        if len(batch) == batch_size or index == picks[-1]:
-            feats.append(backbone(torch.stack([s["image"] for s in batch])).float())
-            rotations += [torch.as_tensor(s["R"]) for s in batch]
-            translations += [torch.as_tensor(s["t"]) for s in batch]
-            batch = []
-    return torch.cat(feats), torch.stack(rotations), torch.stack(translations)
+    picks = np.linspace(0, len(dataset) - 1, n).round().astype(int) if n < len(dataset) else np.arange(n)
+    features = extract_features(backbone, dataset, batch_size, indices=picks.tolist(), progress=progress)
+    R, t = dataset.poses()
+    # float32, as the samples carry them (data.base.pose_sample)
+    return (
+        features,
+        torch.as_tensor(R[picks], dtype=torch.float32),
+        torch.as_tensor(t[picks], dtype=torch.float32),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -229,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     backbone = create_backbone(args.backbone, pretrained=pretrained, weights=args.weights)
     transform = PoseTransform(args.input_size, mean=backbone.mean, std=backbone.std)
     dataset = BOPObjectDataset(args.data, args.split, args.obj_id, transform=transform)
-    features, R, t = extract_features(backbone, dataset, max_images=args.max_images)
+    features, R, t = features_and_poses(backbone, dataset, max_images=args.max_images)
     result = pose_representation_alignment(features, R, t, n_bins=args.bins)
     result.update(
         backbone=args.backbone, pretrained=str(args.pretrained), split=args.split, obj_id=args.obj_id

@@ -2,7 +2,8 @@
 
 This module gathers the public BOP API; the code lives in :mod:`~cov2pose.data.bop_io` (files, no torch),
 :mod:`~cov2pose.data.bop_dataset` (the torch Dataset), :mod:`~cov2pose.data.results` (BOP19 results CSV),
-:mod:`~cov2pose.data.splits` (the paper's splits) and :mod:`~cov2pose.data.bop_objects` (names, symmetries).
+:mod:`~cov2pose.data.splits` (the paper's splits) and :mod:`~cov2pose.data.bop_objects` (names, symmetries,
+one object's diameter, box and points).
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from cov2pose.data.bop_objects import (
     OBJECT_NAMES,
     PAPER_OBJECT_IDS,
     SYMMETRIC_OBJ_IDS,
+    check_same_object,
+    object_model_info,
     object_name,
     symmetric_obj_ids,
 )
@@ -39,6 +42,7 @@ __all__ = [
     "PAPER_OBJECT_IDS",
     "PaperSplits",
     "SYMMETRIC_OBJ_IDS",
+    "check_same_object",
     "default_min_visib_fract",
     "find_models_dir",
     "list_scene_ids",
@@ -46,6 +50,7 @@ __all__ = [
     "load_models_info",
     "load_scene",
     "load_test_targets",
+    "object_model_info",
     "object_name",
     "paper_splits",
     "read_results_csv",

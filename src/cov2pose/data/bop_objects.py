@@ -1,4 +1,5 @@
-"""Object ids, names and symmetry lists of the BOP datasets the paper reports (LM, LM-O, YCB-V).
+"""BOP objects: ids, names and symmetry lists of the datasets the paper reports (LM, LM-O, YCB-V), and the
+facts of one object that training and evaluation read from a dataset (diameter, symmetry, box, points).
 
 Ids are the BOP ones. ``SYMMETRIC_OBJ_IDS`` is bop_toolkit's list of objects evaluated with ADI (ADD-S)
 instead of ADD; it is deliberately *not* derived from ``models_info.json``, whose ``symmetries_*`` fields
@@ -8,7 +9,10 @@ non-symmetric.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
+
+import numpy as np
 
 LM_NAMES: dict[int, str] = {
     1: "ape",
@@ -72,9 +76,7 @@ SYMMETRIC_OBJ_IDS: dict[str, frozenset[int]] = {
     "ycbv": frozenset({1, 13, 14, 16, 18, 19, 20, 21}),
 }
 
-# PoseCNN's (and the paper's Table S3 asterisks') narrower YCB-V list:
-# bowl, wood block, both clamps, foam brick.
-POSECNN_SYMMETRIC_YCBV: frozenset[int] = frozenset({13, 16, 19, 20, 21})
+_BOX_KEYS = ("min_x", "min_y", "min_z", "size_x", "size_y", "size_z")
 
 
 def object_name(dataset: str | None, obj_id: int) -> str:
@@ -109,3 +111,48 @@ def symmetric_obj_ids(
         f"(known: {sorted(SYMMETRIC_OBJ_IDS)}); "
         "pass models_info (from load_models_info) so symmetries can be read from it"
     )
+
+
+def object_model_info(root: str | os.PathLike, obj_id: int, dataset: str | None = None) -> dict:
+    """What training and evaluation need of BOP object ``obj_id``: diameter (mm), ADD(-S) symmetry, the
+    models_info bounding box (``min_x``.., ``size_x``..; from the model points where models_info lacks it)
+    and the model points (P, 3) in mm."""
+    from cov2pose.data.bop_io import load_model_points, load_models_info
+
+    infos = load_models_info(root)
+    if obj_id not in infos:
+        raise ValueError(f"{root}: models_info.json has no object {obj_id} (objects: {sorted(infos)})")
+    info = infos[obj_id]
+    points = np.asarray(load_model_points(root, obj_id), dtype=np.float64)
+    box = {k: float(info[k]) for k in _BOX_KEYS if k in info}
+    if len(box) < len(_BOX_KEYS):
+        lo, hi = points.min(0), points.max(0)
+        box = {
+            **{f"min_{a}": float(v) for a, v in zip("xyz", lo, strict=True)},
+            **{f"size_{a}": float(v) for a, v in zip("xyz", hi - lo, strict=True)},
+        }
+    return {
+        "diameter": float(info["diameter"]),
+        "symmetric": obj_id in symmetric_obj_ids(dataset, infos),
+        "box": box,
+        "points": points,
+    }
+
+
+def check_same_object(root: str | os.PathLike, obj_id: int, diameter: float | None, where: str) -> None:
+    """Raise ValueError (naming ``where``) unless ``root`` has object ``obj_id`` with this ``diameter`` (1%):
+    a model trained on one object must not be scored on another that shares its id."""
+    from cov2pose.data.bop_io import load_models_info
+
+    infos = load_models_info(root)
+    if obj_id not in infos:
+        raise ValueError(
+            f"{where}: checkpoint made for object {obj_id}, which {root} does not have "
+            f"(objects: {sorted(infos)})"
+        )
+    found = float(infos[obj_id]["diameter"])
+    if diameter and abs(found - float(diameter)) > 0.01 * float(diameter):
+        raise ValueError(
+            f"{where}: checkpoint made for object {obj_id} of diameter {float(diameter):.1f} mm, but object "
+            f"{obj_id} of {root} has diameter {found:.1f} mm: a different object under the same id"
+        )

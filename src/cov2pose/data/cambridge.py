@@ -21,9 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from cov2pose.data.base import PoseSampleDataset, pose_sample, read_rgb
-from cov2pose.metrics.rotations import quaternion_to_matrix
 
 HEADER_LINES = 3
 
@@ -117,7 +117,7 @@ class CambridgeLandmarksDataset(PoseSampleDataset):
 
     def _load(self, record: CameraRecord) -> dict:
         image = read_rgb(record.image_path)
-        R = quaternion_to_matrix(record.quaternion)
+        R = Rotation.from_quat(record.quaternion, scalar_first=True).as_matrix()
         seq = record.image_path.parent.name
         scene_id = int(seq[3:]) if seq.startswith("seq") and seq[3:].isdigit() else 0
         stem = record.image_path.stem
@@ -145,6 +145,7 @@ class CambridgeLandmarksDataset(PoseSampleDataset):
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """World-to-camera rotations (M, 3, 3) and translations t = -R c (M, 3), without reading images."""
-        R = quaternion_to_matrix(np.stack([r.quaternion for r in self._records]))
+        quaternions = np.stack([r.quaternion for r in self._records])
+        R = Rotation.from_quat(quaternions, scalar_first=True).as_matrix()
         c = np.stack([r.position for r in self._records])
         return R, -np.einsum("nij,nj->ni", R, c)

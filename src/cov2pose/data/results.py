@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
+
+from cov2pose._files import write_text_atomic
 
 HEADER = "scene_id,im_id,obj_id,score,R,t,time"
 
@@ -67,18 +68,8 @@ def write_results_csv(path: str | os.PathLike, rows: Iterable[Mapping]) -> Path:
     The file is written to a temporary sibling and moved into place, so a bad row leaves any existing file
     intact.
     """
-    path = Path(path)
     lines = [HEADER] + [_format_row(row, i) for i, row in enumerate(rows)]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write("\n".join(lines) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_text_atomic(path, "\n".join(lines) + "\n")
 
 
 def read_results_csv(path: str | os.PathLike) -> list[dict]:

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from cov2pose.data.base import PoseSampleDataset, pose_sample, read_rgb
 from cov2pose.data.bop_io import load_json
-from cov2pose.metrics.rotations import quaternion_to_matrix
 
 SPLITS = {
     "synthetic/train": ("synthetic", "train.json"),
@@ -129,7 +129,7 @@ class SpeedPlusDataset(PoseSampleDataset):
         digits = "".join(ch for ch in record.image_path.stem if ch.isdigit())
         return pose_sample(
             image,
-            quaternion_to_matrix(record.q),
+            Rotation.from_quat(record.q, scalar_first=True).as_matrix(),
             record.r,
             self.K,
             None,
@@ -143,5 +143,5 @@ class SpeedPlusDataset(PoseSampleDataset):
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Object-to-camera rotations (M, 3, 3) and translations (M, 3) in m, without reading images."""
-        R = quaternion_to_matrix(np.stack([r.q for r in self._records]))
+        R = Rotation.from_quat(np.stack([r.q for r in self._records]), scalar_first=True).as_matrix()
         return R, np.stack([r.r for r in self._records])

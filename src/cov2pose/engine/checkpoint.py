@@ -20,6 +20,8 @@ from typing import Any
 
 import torch
 
+from cov2pose._files import atomic_path, write_text_atomic
+
 FORMAT = "cov2pose-model"
 FORMAT_VERSION = 1
 METADATA_KEY = "cov2pose"
@@ -40,18 +42,13 @@ def save_pose_model(path: str | Path, model: torch.nn.Module, metadata: Mapping[
     from safetensors.torch import save_file
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     meta = {"format": FORMAT, "version": FORMAT_VERSION, **metadata}
     text = json.dumps(meta, sort_keys=True, allow_nan=False)
     # safetensors refuses shared storage and non-contiguous views: store independent copies
     tensors = {k: v.detach().to("cpu").contiguous().clone() for k, v in model.state_dict().items()}
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(tensors, str(tmp), metadata={METADATA_KEY: text})
-    tmp.replace(path)
-    sidecar = path.with_suffix(".json")
-    tmp_json = sidecar.with_name(sidecar.name + ".tmp")
-    tmp_json.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
-    tmp_json.replace(sidecar)
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata={METADATA_KEY: text})
+    write_text_atomic(path.with_suffix(".json"), json.dumps(meta, indent=2, sort_keys=True) + "\n")
     return path
 
 

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
+from cov2pose._files import atomic_path
 from cov2pose.pose import TranslationNormalizer
 
 
@@ -62,12 +63,10 @@ def build_dataset(
 
 def make_transform(backbone, input_size, train: bool, seed: int | None = None):
     """Resize + the backbone's own input normalisation (+ photometric augmentation when ``train``)."""
-    from cov2pose.data.transforms import IMAGENET_MEAN, IMAGENET_STD, PhotometricAugmentation, PoseTransform
+    from cov2pose.data.transforms import PhotometricAugmentation, PoseTransform
 
-    mean = tuple(getattr(backbone, "mean", IMAGENET_MEAN))
-    std = tuple(getattr(backbone, "std", IMAGENET_STD))
     augmentation = PhotometricAugmentation(seed=seed) if train else None
-    return PoseTransform(tuple(input_size), augmentation, mean=mean, std=std)
+    return PoseTransform(tuple(input_size), augmentation, mean=backbone.mean, std=backbone.std)
 
 
 def dataset_poses(dataset) -> tuple[np.ndarray, np.ndarray]:
@@ -260,10 +259,8 @@ class PoseDataModule(pl.LightningDataModule):
             int(self.cfg["trainer"]["batch_size"]),
             progress=bool(self.cfg["trainer"]["progress_bar"]),
         )
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        save_file({"features": features}, str(tmp))
-        tmp.replace(path)
+        with atomic_path(path) as tmp:
+            save_file({"features": features}, str(tmp))
 
     def setup(self, stage: str | None = None) -> None:
         if not self.cfg["data"]["cache_features"] or self._cached:
@@ -308,23 +305,10 @@ class PoseDataModule(pl.LightningDataModule):
         return self._loader("val", shuffle=False)
 
 
-@torch.no_grad()
 def compute_features(extractor, dataset, batch_size: int = 16, progress: bool = True) -> torch.Tensor:
-    """``extractor(images)`` (frozen backbone, or a split's prefix) of every sample: (M, C, h, w) float32."""
-    from tqdm.auto import tqdm
+    """The cache: ``extractor(images)`` of every sample (M, C, h, w), float32 (float16 when large)."""
+    from cov2pose.models.features import extract_features
 
-    from cov2pose.data.transforms import collate_samples
-
-    module = extractor if isinstance(extractor, torch.nn.Module) else None
-    was_training = module.training if module is not None else False
-    if module is not None:
-        module.eval()
-    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate_samples)
-    chunks = []
-    for batch in tqdm(loader, desc="backbone features", unit="batch", disable=not progress, leave=False):
-        chunks.append(extractor(batch["image"]).float().contiguous())
-    if module is not None:
-        module.train(was_training)
-    features = torch.cat(chunks).contiguous()
+    features = extract_features(extractor, dataset, batch_size, progress=progress)
     # halve the memory of a large cache; the head then sees features rounded to 3 significant digits
     return features.half() if features.numel() * 4 > 2 * 1024**3 else features

@@ -34,26 +34,6 @@ def find_checkpoints(path: str | Path) -> list[Path]:
     return [resolve_checkpoint(path)]
 
 
-def check_same_object(meta: dict[str, Any], data_root: str | Path, path: str | Path) -> None:
-    """The dataset's object of the checkpoint's id must be the object it was trained on (same diameter)."""
-    from cov2pose.data.bop import load_models_info
-
-    obj_id = int(meta["obj_id"])
-    infos = load_models_info(data_root)
-    if obj_id not in infos:
-        raise ValueError(
-            f"{path}: checkpoint made for object {obj_id}, which {data_root} does not have "
-            f"(objects: {sorted(infos)})"
-        )
-    trained = (meta.get("model_info") or {}).get("diameter")
-    found = float(infos[obj_id]["diameter"])
-    if trained and abs(found - float(trained)) > 0.01 * float(trained):
-        raise ValueError(
-            f"{path}: checkpoint made for object {obj_id} of diameter {float(trained):.1f} mm, but object "
-            f"{obj_id} of {data_root} has diameter {found:.1f} mm: a different object under the same id"
-        )
-
-
 def _dataset_for(meta: dict[str, Any], data_root: str | Path, split: str, transform):
     from cov2pose.engine.datamodule import build_dataset
 
@@ -100,7 +80,11 @@ def evaluate(
         dataset = _dataset_for(meta, data_root, split, None)
         info = first_sample_info(dataset)
         if kind == "bop":
-            check_same_object(meta, data_root, path)
+            from cov2pose.data.bop import check_same_object
+
+            check_same_object(
+                data_root, int(meta["obj_id"]), (meta.get("model_info") or {}).get("diameter"), path
+            )
             check_intrinsics(info["K"], f"{info['image_path']} (scene_camera.json of {data_root})")
             if meta.get("image_size") and list(info["orig_size"]) != list(meta["image_size"]):
                 raise ValueError(

@@ -14,7 +14,7 @@ from typing import Any
 import lightning.pytorch as pl
 import torch
 
-from cov2pose.pose import TranslationNormalizer, geodesic_distance
+from cov2pose.pose import TranslationNormalizer, add_distances, geodesic_distance
 
 
 class NonFiniteLossError(RuntimeError):
@@ -32,22 +32,6 @@ def forward_pose(model: torch.nn.Module, batch: dict[str, Any], split=None) -> d
             features = split.suffix(features)
         return model.head(features)
     return model(batch["image"])
-
-
-def add_distances(
-    R_pred: torch.Tensor,
-    t_pred: torch.Tensor,
-    R_gt: torch.Tensor,
-    t_gt: torch.Tensor,
-    points: torch.Tensor,
-    symmetric: bool,
-) -> torch.Tensor:
-    """ADD (or ADD-S if ``symmetric``) per sample: (B,), in the unit of t and points (P, 3)."""
-    pred = points @ R_pred.mT + t_pred[:, None, :]
-    gt = points @ R_gt.mT + t_gt[:, None, :]
-    if not symmetric:
-        return (pred - gt).norm(dim=-1).mean(dim=-1)
-    return torch.cdist(gt, pred).min(dim=-1).values.mean(dim=-1)
 
 
 class PoseLitModule(pl.LightningModule):
@@ -134,12 +118,10 @@ class PoseLitModule(pl.LightningModule):
                     on_epoch=True,
                     sync_dist=False,
                 )
-        for i, layer in enumerate(getattr(self.model.head, "reeig_layers", []) or []):
-            fraction = getattr(layer, "last_lifted_fraction", None)
-            if fraction is not None:
-                self.log(
-                    f"reeig/lifted_{i}", float(fraction), batch_size=batch_size, on_step=True, on_epoch=False
-                )
+        lifted = {
+            f"reeig/lifted_{i}": layer.last_lifted_fraction for i, layer in enumerate(self.model.reeig_layers)
+        }
+        self.log_dict(lifted, batch_size=batch_size, on_step=True, on_epoch=False)
         return loss
 
     def _stop_if_not_finite(self, loss: torch.Tensor) -> None:

@@ -102,27 +102,9 @@ def object_model_info(cfg: dict[str, Any], obj_id: int) -> dict[str, Any]:
     """Diameter, symmetry, bounding box and evaluation points of a BOP object (empty for camera poses)."""
     if cfg["data"]["kind"] != "bop":
         return {}
-    from cov2pose.data.bop import load_model_points, load_models_info, symmetric_obj_ids
+    from cov2pose.data.bop import object_model_info as bop_object_info
 
-    root = cfg["data"]["root"]
-    infos = load_models_info(root)
-    if obj_id not in infos:
-        raise ValueError(f"{root}: models_info.json has no object {obj_id} (objects: {sorted(infos)})")
-    info = infos[obj_id]
-    name = cfg["data"]["name"]
-    try:
-        symmetric = obj_id in symmetric_obj_ids(name, infos)
-    except ValueError:
-        symmetric = obj_id in symmetric_obj_ids(None, infos)
-    points = np.asarray(load_model_points(root, obj_id), dtype=np.float64)
-    box = {k: float(info[k]) for k in ("min_x", "min_y", "min_z", "size_x", "size_y", "size_z") if k in info}
-    if len(box) < 6:
-        lo, hi = points.min(0), points.max(0)
-        box = {
-            **{f"min_{a}": float(v) for a, v in zip("xyz", lo, strict=True)},
-            **{f"size_{a}": float(v) for a, v in zip("xyz", hi - lo, strict=True)},
-        }
-    return {"diameter": float(info["diameter"]), "symmetric": bool(symmetric), "box": box, "points": points}
+    return bop_object_info(cfg["data"]["root"], obj_id, cfg["data"]["name"])
 
 
 def subsample_points(points: np.ndarray, count: int, seed: int = 0) -> np.ndarray:

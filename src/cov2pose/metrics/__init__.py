@@ -10,7 +10,6 @@ object_scores, per_object_table, render_markdown    the paper's per-object table
 
 from __future__ import annotations
 
-from cov2pose.data.bop_objects import SYMMETRIC_OBJ_IDS, symmetric_obj_ids
 from cov2pose.metrics.auc import vocap_auc
 from cov2pose.metrics.camera import camera_pose_errors, speedplus_score
 from cov2pose.metrics.pose_errors import (
@@ -47,7 +46,6 @@ __all__ = [
     "AUC_ADDS",
     "AUC_ADD_S",
     "PAPER_TABLE_METRICS",
-    "SYMMETRIC_OBJ_IDS",
     "accuracy_percent",
     "add",
     "add_batch",
@@ -67,7 +65,6 @@ __all__ = [
     "render_markdown",
     "rotation_error_deg",
     "speedplus_score",
-    "symmetric_obj_ids",
     "translation_error",
     "vocap_auc",
 ]

@@ -75,14 +75,9 @@ class Cov2Pose(nn.Module):
 
     @property
     def reeig_layers(self) -> list[nn.Module]:
+        """The head's ReEig modules; ``last_lifted_fraction`` of each says how much it lifted in the last
+        forward pass (all zeros: the ReEig layers did nothing and the SPD head acted as one linear map)."""
         return self.head.reeig_layers
-
-    def lifted_fractions(self) -> dict[str, float]:
-        """{"reeig/0": fraction, ...}: eigenvalues each ReEig lifted in the last forward (for logging).
-
-        All zeros means the ReEig layers did nothing and the SPD head acted as one linear projection.
-        """
-        return {f"reeig/{i}": f for i, f in enumerate(self.head.lifted_fractions())}
 
     def train(self, mode: bool = True) -> Cov2Pose:
         super().train(mode)

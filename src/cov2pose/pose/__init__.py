@@ -27,11 +27,12 @@ from .rotation import (
     rotation_to_quaternion,
     skew,
 )
-from .symmetry import point_matching_loss, symmetric_rotation_loss, transform_points
+from .symmetry import add_distances, symmetric_rotation_loss, transform_points
 
 __all__ = [
     "PoseLoss",
     "TranslationNormalizer",
+    "add_distances",
     "cholesky_factor_to_pose",
     "decode_pose",
     "decode_pose_euler",
@@ -42,7 +43,6 @@ __all__ = [
     "geodesic_distance",
     "log_tangent_loss",
     "orthonormality_regularizer",
-    "point_matching_loss",
     "pose_loss",
     "pose_to_cholesky_factor",
     "quaternion_to_rotation",

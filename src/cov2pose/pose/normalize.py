@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from cov2pose._files import write_text_atomic
 
 _FORMAT_VERSION = 1
 ZERO_RANGE_POLICIES = ("raise", "unit")
@@ -158,17 +159,7 @@ class TranslationNormalizer:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write JSON atomically (temp file + rename), so an existing file is never left half-written."""
-        path = Path(path)
-        text = json.dumps(self.to_dict(), indent=2)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as f:
-                f.write(text + "\n")
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return write_text_atomic(path, json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> TranslationNormalizer:

@@ -1,7 +1,10 @@
-"""Losses of the symmetry pilot study (supplementary, "Pilot study on symmetry handling").
+"""Point-based pose errors and the losses of the symmetry pilot study (supplementary, "Pilot study on
+symmetry handling").
 
-Both need information Cov2Pose does not otherwise use (model points, symmetry annotations); they are here
-to reproduce that pilot, not as the default training loss.
+:func:`add_distances` is the differentiable ADD / ADD-S (validation computes ADD(-S) with it; its batch mean
+is the pilot's point-matching loss); :func:`symmetric_rotation_loss` is the pilot's symmetry-aware rotation
+loss. Both need information Cov2Pose does not otherwise use (model points, symmetry annotations), so neither
+is the default training loss.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ def transform_points(R: torch.Tensor, t: torch.Tensor, points: torch.Tensor) -> 
     return points @ R.transpose(-1, -2) + t[..., None, :]
 
 
-def point_matching_loss(
+def add_distances(
     R: torch.Tensor,
     t: torch.Tensor,
     R_gt: torch.Tensor,
@@ -30,20 +33,20 @@ def point_matching_loss(
     points: torch.Tensor,
     symmetric: bool = False,
 ) -> torch.Tensor:
-    """Point-based pose loss, mean over points and batch.
+    """ADD (or ADD-S if ``symmetric``) of each pose, differentiable: (...) mean point distances.
 
-    ``symmetric=False``: ADD-style mean distance between corresponding transformed points.
-    ``symmetric=True``: ADD-S-style; for each ground-truth-transformed point the distance to the NEAREST
-    predicted point (as in bop_toolkit's ``adi``), so any pose that maps the point set onto itself costs 0.
+    ``symmetric=False``: mean distance between corresponding transformed points (ADD).
+    ``symmetric=True``: for each ground-truth-transformed point the distance to the NEAREST predicted point
+    (ADD-S, bop_toolkit's ``adi``), so any pose that maps the point set onto itself scores 0.
+    ``cov2pose.metrics`` computes the same errors in numpy for evaluation.
 
     Args:
         R, t: (..., 3, 3), (..., 3) predicted pose.
         R_gt, t_gt: (..., 3, 3), (..., 3) ground-truth pose.
         points: (P, 3) model points shared by the batch, or (..., P, 3) per batch element.
-        symmetric: choose ADD-S instead of ADD.
 
     Returns:
-        scalar tensor (in the units of ``points`` / ``t``).
+        (...) distances in the units of ``points`` / ``t``.
     """
     pred = transform_points(R, t, points)
     gt = transform_points(R_gt, t_gt, points)
@@ -52,7 +55,7 @@ def point_matching_loss(
         dist = torch.cdist(gt, pred).min(dim=-1).values
     else:
         dist = torch.linalg.vector_norm(pred - gt, dim=-1)
-    return dist.mean()
+    return dist.mean(dim=-1)
 
 
 def symmetric_rotation_loss(R: torch.Tensor, R_gt: torch.Tensor, symmetries: torch.Tensor) -> torch.Tensor:

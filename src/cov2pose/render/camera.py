@@ -52,12 +52,14 @@ def project_points(points, K, R, t) -> np.ndarray:
     """Project model points to pixel coordinates.
 
     points: (..., N, 3) model frame; K: (3, 3); R: (3, 3); t: (3,). Returns (..., N, 2) ``(u, v)`` in
-    pixels with pixel centres at integers. Points must lie in front of the camera.
+    pixels with pixel centres at integers; NaN for points not in front of the camera (z <= 1e-9).
     """
     points = np.asarray(points, dtype=np.float64)
     x = points @ np.asarray(R, dtype=np.float64).T + np.asarray(t, dtype=np.float64).reshape(3)
     uvw = x @ np.asarray(K, dtype=np.float64).T
-    return uvw[..., :2] / uvw[..., 2:3]
+    z = uvw[..., 2:3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(z > 1e-9, uvw[..., :2] / z, np.nan)
 
 
 def opencv_to_gl_projection(K, width: int, height: int, near: float, far: float) -> np.ndarray:

@@ -6,16 +6,7 @@ the Stiefel manifold and a mixed Riemannian + Adam optimizer. Needs nothing from
 
 from cov2pose.spd.covariance import channel_covariance, spatial_covariance, token_covariance
 from cov2pose.spd.eigh import EighConvergenceError, symmetric_eigh
-from cov2pose.spd.functional import (
-    ReEigStats,
-    expeig,
-    invsqrtm,
-    logeig,
-    reeig,
-    reeig_with_lifted_fraction,
-    reeig_with_stats,
-    sqrtm,
-)
+from cov2pose.spd.functional import expeig, invsqrtm, logeig, reeig, sqrtm
 from cov2pose.spd.layers import BiMap, LogEig, ReEig, SPDNet
 from cov2pose.spd.optim import MixedOptimizer
 from cov2pose.spd.stiefel import Stiefel, StiefelParameter
@@ -26,7 +17,6 @@ __all__ = [
     "LogEig",
     "MixedOptimizer",
     "ReEig",
-    "ReEigStats",
     "SPDNet",
     "Stiefel",
     "StiefelParameter",
@@ -35,8 +25,6 @@ __all__ = [
     "invsqrtm",
     "logeig",
     "reeig",
-    "reeig_with_lifted_fraction",
-    "reeig_with_stats",
     "spatial_covariance",
     "sqrtm",
     "symmetric_eigh",

@@ -25,16 +25,7 @@ from torch.autograd.function import once_differentiable
 from cov2pose.spd._checks import check_symmetric, sym
 from cov2pose.spd.eigh import symmetric_eigh
 
-__all__ = [
-    "ReEigStats",
-    "expeig",
-    "invsqrtm",
-    "logeig",
-    "reeig",
-    "reeig_with_lifted_fraction",
-    "reeig_with_stats",
-    "sqrtm",
-]
+__all__ = ["expeig", "invsqrtm", "logeig", "reeig", "sqrtm"]
 
 
 def _pairs(eigenvalues: Tensor) -> tuple[Tensor, Tensor]:
@@ -244,33 +235,42 @@ def _check_eps(eps: float) -> float:
 
 
 @dataclass(frozen=True)
-class ReEigStats:
+class _ReEigStats:
     """What one ReEig call saw: ``lifted_fraction`` of all eigenvalues were below eps;
     ``shortcut_would_help`` is False when every matrix had an eigenvalue at or below eps (so a Cholesky
-    attempt could not have spared any eigendecomposition)."""
+    attempt could not have spared any eigendecomposition). The ``ReEig`` module records both."""
 
     lifted_fraction: float
     shortcut_would_help: bool
 
 
-def reeig_with_stats(x: Tensor, eps: float = 1e-4, *, use_shortcut: bool = True) -> tuple[Tensor, ReEigStats]:
-    """ReEig and what it saw: (X (..., n, n), eps) -> (Y (..., n, n), ReEigStats).
+def reeig(x: Tensor, eps: float = 1e-4, *, use_shortcut: bool = True) -> Tensor:
+    """Eigenvalue rectification (paper eq. 3): (..., n, n) -> U max(diag(lambda), eps) U^T (..., n, n).
 
-    Y = U max(diag(lambda), eps) U^T. With ``use_shortcut`` a Cholesky factorisation of X - eps I decides,
-    per matrix, whether all eigenvalues already exceed eps; those matrices are returned unchanged (the
-    function is the identity there, and so is its gradient) and only the others pay for an eigendecomposition.
-    Either way the result is the same up to rounding. The result never aliases ``x``.
+    With ``use_shortcut`` a Cholesky factorisation of X - eps I decides, per matrix, whether all eigenvalues
+    already exceed eps; those matrices are returned unchanged (the function is the identity there, and so is
+    its gradient) and only the others pay for an eigendecomposition. Either way the result is the same up to
+    rounding; it never aliases ``x``. The gradient is exact for repeated eigenvalues and for eigenvalues on
+    both sides of eps (derivative 1 above eps, 0 at or below). The :class:`~cov2pose.spd.ReEig` module also
+    records the fraction of eigenvalues it lifted.
     """
+    return _reeig_with_stats(x, eps, use_shortcut=use_shortcut)[0]
+
+
+def _reeig_with_stats(
+    x: Tensor, eps: float = 1e-4, *, use_shortcut: bool = True
+) -> tuple[Tensor, _ReEigStats]:
+    """:func:`reeig` and what it saw (for the ``ReEig`` module): (Y (..., n, n), _ReEigStats)."""
     y, stats = _reeig_unchecked(_symmetric_part(x, "reeig"), _check_eps(eps), use_shortcut)
     return (y.clone() if y is x else y), stats
 
 
-def _reeig_unchecked(x: Tensor, eps: float, use_shortcut: bool) -> tuple[Tensor, ReEigStats]:
-    """``reeig_with_stats`` for x already known to be finite and symmetric; may return x itself."""
+def _reeig_unchecked(x: Tensor, eps: float, use_shortcut: bool) -> tuple[Tensor, _ReEigStats]:
+    """``_reeig_with_stats`` for x already known to be finite and symmetric; may return x itself."""
     n = x.shape[-1]
     flat = x.reshape(-1, n, n)
     if flat.shape[0] == 0:
-        return x, ReEigStats(0.0, True)
+        return x, _ReEigStats(0.0, True)
     passed_cholesky = False
     if use_shortcut:
         shifted = flat.detach().clone()
@@ -279,7 +279,7 @@ def _reeig_unchecked(x: Tensor, eps: float, use_shortcut: bool) -> tuple[Tensor,
         not_above_eps = torch.linalg.cholesky_ex(shifted, upper=True).info != 0
         todo = not_above_eps.nonzero().squeeze(-1)
         if todo.numel() == 0:
-            return x, ReEigStats(0.0, True)
+            return x, _ReEigStats(0.0, True)
         passed_cholesky = todo.numel() < flat.shape[0]
     else:
         todo = torch.arange(flat.shape[0], device=x.device)
@@ -289,29 +289,8 @@ def _reeig_unchecked(x: Tensor, eps: float, use_shortcut: bool) -> tuple[Tensor,
     else:
         part, _ = _ReEigFunction.apply(flat.index_select(0, todo), eps, counts)
         rectified = flat.index_copy(0, todo, part)
-    stats = ReEigStats(counts["lifted"] / (flat.shape[0] * n), passed_cholesky or counts["all_above"] > 0)
+    stats = _ReEigStats(counts["lifted"] / (flat.shape[0] * n), passed_cholesky or counts["all_above"] > 0)
     return rectified.reshape(x.shape), stats
-
-
-def reeig_with_lifted_fraction(
-    x: Tensor, eps: float = 1e-4, *, use_shortcut: bool = True
-) -> tuple[Tensor, float]:
-    """ReEig and the fraction of eigenvalues it lifted: (X (..., n, n), eps) -> (Y (..., n, n), fraction).
-
-    ``fraction`` (a Python float) is the share of all eigenvalues in the batch that were below eps; see
-    ``reeig_with_stats`` for the Cholesky shortcut.
-    """
-    y, stats = reeig_with_stats(x, eps, use_shortcut=use_shortcut)
-    return y, stats.lifted_fraction
-
-
-def reeig(x: Tensor, eps: float = 1e-4, *, use_shortcut: bool = True) -> Tensor:
-    """Eigenvalue rectification (paper eq. 3): (..., n, n) -> U max(diag(lambda), eps) U^T (..., n, n).
-
-    See ``reeig_with_lifted_fraction`` for the Cholesky shortcut. The gradient is exact for repeated
-    eigenvalues and for eigenvalues on both sides of eps (derivative 1 above eps, 0 at or below).
-    """
-    return reeig_with_lifted_fraction(x, eps, use_shortcut=use_shortcut)[0]
 
 
 def logeig(x: Tensor) -> Tensor:

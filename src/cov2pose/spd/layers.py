@@ -9,7 +9,7 @@ from torch import Tensor, nn
 from torch.autograd.function import once_differentiable
 
 from cov2pose.spd._checks import check_square, sym, symmetry_tolerance
-from cov2pose.spd.functional import _check_eps, _reeig_unchecked, logeig, reeig_with_stats
+from cov2pose.spd.functional import _check_eps, _reeig_unchecked, _reeig_with_stats, logeig
 from cov2pose.spd.stiefel import Stiefel, StiefelParameter
 
 __all__ = ["BiMap", "LogEig", "ReEig", "SPDNet"]
@@ -104,10 +104,10 @@ class ReEig(nn.Module):
     ``last_lifted_fraction`` is the fraction of eigenvalues lifted in the last forward pass (0.0 where the
     Cholesky shortcut found all eigenvalues above eps).
 
-    The Cholesky shortcut (see ``reeig_with_stats``) is skipped for a batch when, in the previous batch, every
-    matrix had an eigenvalue at or below eps (rank-deficient input keeps it so: the attempt would only cost
-    time); it is tried again as soon as one matrix has all eigenvalues above eps. This only decides which of
-    two equal computations runs. ``adaptive_shortcut=False`` always tries it.
+    The Cholesky shortcut (see :func:`~cov2pose.spd.reeig`) is skipped for a batch when, in the previous
+    batch, every matrix had an eigenvalue at or below eps (rank-deficient input keeps it so: the attempt would
+    only cost time); it is tried again as soon as one matrix has all eigenvalues above eps. This only decides
+    which of two equal computations runs. ``adaptive_shortcut=False`` always tries it.
     """
 
     def __init__(self, eps: float = 1e-4, *, adaptive_shortcut: bool = True) -> None:
@@ -118,7 +118,7 @@ class ReEig(nn.Module):
         self._try_shortcut = True
 
     def forward(self, x: Tensor) -> Tensor:
-        return self._record(*reeig_with_stats(x, self.eps, use_shortcut=self._try_shortcut))
+        return self._record(*_reeig_with_stats(x, self.eps, use_shortcut=self._try_shortcut))
 
     def _forward_symmetric(self, x: Tensor) -> Tensor:
         """forward for x known to be finite and exactly symmetric (a BiMap output): skips the input check."""
@@ -143,8 +143,7 @@ class LogEig(nn.Module):
 class SPDNet(nn.Module):
     """A stack of BiMap + ReEig blocks (paper eq. 5): (..., dims[0], dims[0]) -> (..., dims[-1], dims[-1]).
 
-    ``SPDNet([289, 128, 64, 16, 4])`` is the paper's 4-layer head. ``bimap_layers[l]`` and ``reeig_layers[l]``
-    are the modules of block l; ``lifted_fractions`` lists each ReEig's ``last_lifted_fraction``.
+    ``bimap_layers[l]`` and ``reeig_layers[l]`` are the modules of block l.
     """
 
     def __init__(
@@ -168,7 +167,3 @@ class SPDNet(nn.Module):
         for bimap, rectify in zip(self.bimap_layers, self.reeig_layers, strict=True):
             x = rectify._forward_symmetric(bimap(x))
         return x
-
-    @property
-    def lifted_fractions(self) -> list[float]:
-        return [layer.last_lifted_fraction for layer in self.reeig_layers]

@@ -9,7 +9,6 @@ from .boxes import (
     box_corners_from_points,
     draw_box,
     draw_pose_boxes,
-    object_to_pixels,
     save_pose_visualisation,
 )
 from .curves import plot_accuracy_curves, plot_training_curves, read_metrics_csv
@@ -23,7 +22,6 @@ __all__ = [
     "box_corners_from_points",
     "draw_box",
     "draw_pose_boxes",
-    "object_to_pixels",
     "plot_accuracy_curves",
     "plot_training_curves",
     "read_metrics_csv",

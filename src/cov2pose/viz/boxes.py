@@ -9,6 +9,8 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from cov2pose.render.camera import project_points
+
 BLUE = (0, 0, 255)
 GREEN = (0, 255, 0)
 
@@ -40,17 +42,6 @@ def box_corners_from_models_info(info: Mapping[str, float]) -> np.ndarray:
     lo = [float(info[f"min_{a}"]) for a in "xyz"]
     size = [float(info[f"size_{a}"]) for a in "xyz"]
     return box_corners(lo, np.add(lo, size))
-
-
-def object_to_pixels(points: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Project object points (P, 3) with x_cam = R x + t and intrinsics K to pixel coordinates (P, 2)."""
-    cam = np.asarray(points, dtype=np.float64) @ np.asarray(R, dtype=np.float64).T + np.asarray(t).reshape(
-        1, 3
-    )
-    uvw = cam @ np.asarray(K, dtype=np.float64).T
-    z = uvw[:, 2:3]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(z > 1e-9, uvw[:, :2] / z, np.nan)
 
 
 def draw_box(
@@ -98,7 +89,7 @@ def draw_pose_boxes(
     """A copy of ``image`` with the box ``corners`` (8, 3) drawn at each (R, t, colour) in ``poses``."""
     out = np.ascontiguousarray(image, dtype=np.uint8).copy()
     for R, t, color in poses:
-        draw_box(out, object_to_pixels(corners, R, t, K), color, thickness)
+        draw_box(out, project_points(corners, K, R, t), color, thickness)
     return out
 
 

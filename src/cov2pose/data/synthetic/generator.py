@@ -30,7 +30,7 @@ from cov2pose.data.synthetic.objects import (
     load_object_mesh,
     primitive_meshes,
 )
-from cov2pose.render import Instance, Light, default_intrinsics, validate_intrinsics
+from cov2pose.render import Instance, Light, default_intrinsics, project_points, validate_intrinsics
 
 SPLITS = (("train_pbr", 0), ("test", 1))
 # What generate_dataset writes at the top of its output folder (and removes with overwrite=True).
@@ -169,11 +169,9 @@ class SceneRenderer:
 
     def _box(self, instance: Instance) -> tuple[float, float, float, float]:
         """(u_min, v_min, u_max, v_max) of an instance's projected vertices; all if behind the camera."""
-        x = self._vertices[instance.key] @ np.asarray(instance.R).T + np.asarray(instance.t)
-        if np.any(x[:, 2] <= 1e-6):
+        uv = project_points(self._vertices[instance.key], self.K, instance.R, instance.t)
+        if np.isnan(uv).any():
             return (-np.inf, -np.inf, np.inf, np.inf)
-        uvw = x @ self.K.T
-        uv = uvw[:, :2] / uvw[:, 2:]
         (u0, v0), (u1, v1) = uv.min(axis=0), uv.max(axis=0)
         return float(u0), float(v0), float(u1), float(v1)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 
 @dataclass
@@ -109,15 +110,7 @@ def sample_rotation(rng: np.random.Generator, config: SceneConfig) -> np.ndarray
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """A uniformly random rotation (from a random unit quaternion)."""
-    q = rng.normal(size=4)
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return Rotation.from_quat(rng.normal(size=4), scalar_first=True).as_matrix()
 
 
 def _depth_for_radius(f: float, radius_mm: float, radius_px: float) -> float:

@@ -9,13 +9,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from cov2pose.render import project_points
+from cov2pose.viz import box_corners_from_models_info, draw_box
+
 _COLORS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180)]
-
-
-def _box_corners(info: dict) -> np.ndarray:
-    lo = np.array([info["min_x"], info["min_y"], info["min_z"]])
-    size = np.array([info["size_x"], info["size_y"], info["size_z"]])
-    return lo + size * np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)])
 
 
 def write_preview(root, path=None, split: str = "train_pbr", count: int = 8, columns: int = 4) -> Path:
@@ -37,13 +34,8 @@ def write_preview(root, path=None, split: str = "train_pbr", count: int = 8, col
                 contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
                 cv2.drawContours(image, contours, -1, color, 1)
                 R, t = np.array(gt["cam_R_m2c"]).reshape(3, 3), np.array(gt["cam_t_m2c"])
-                x = _box_corners(models_info[str(gt["obj_id"])]) @ R.T + t
-                uv = (x @ K.T)[:, :2] / (x @ K.T)[:, 2:]
-                for a in range(8):
-                    for b in range(a + 1, 8):
-                        if bin(a ^ b).count("1") == 1:  # corners differing in one axis share an edge
-                            p, q = np.round(uv[[a, b]]).astype(int)
-                            cv2.line(image, tuple(map(int, p)), tuple(map(int, q)), color, 1, cv2.LINE_AA)
+                uv = project_points(box_corners_from_models_info(models_info[str(gt["obj_id"])]), K, R, t)
+                draw_box(image, uv, color, thickness=1)
                 centre = np.round(uv.mean(axis=0)).astype(int)
                 cv2.putText(image, str(gt["obj_id"]), tuple(map(int, centre)), 0, 0.5, color, 1, cv2.LINE_AA)
             tiles.append(image)

@@ -112,12 +112,9 @@ class PoseHead(nn.Module):
 
     @property
     def reeig_layers(self) -> list[nn.Module]:
-        """The ReEig modules of the head (empty for the Euclidean heads)."""
+        """The ReEig modules of the head (empty for the Euclidean heads); each records the fraction of
+        eigenvalues it lifted to eps in the last forward pass (``last_lifted_fraction``)."""
         return []
-
-    def lifted_fractions(self) -> list[float]:
-        """Per ReEig layer, the fraction of eigenvalues lifted to eps in the last forward pass."""
-        return [layer.last_lifted_fraction for layer in self.reeig_layers]
 
     def _check_input(self, features: Tensor) -> None:
         expected = {"map": 4, "tokens": 3}.get(self.input_kind)
