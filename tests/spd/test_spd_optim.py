@@ -108,7 +108,10 @@ def test_step_lr_scales_both_groups():
     assert [g["lr"] for g in opt.param_groups] == pytest.approx([1e-5, 1e-3])
 
 
-def test_state_dict_round_trip_continues_identically():
+@pytest.mark.parametrize(
+    "integer_steps", [False, True]
+)  # True: Adam's step counts as cov2pose 0.1.0 saved them
+def test_state_dict_round_trip_continues_identically(integer_steps):
     torch.manual_seed(0)
     model = TinyModel()
     opt = MixedOptimizer(model.parameters(), lr=1e-2, stiefel_lr=0.05)
@@ -119,6 +122,9 @@ def test_state_dict_round_trip_continues_identically():
     torch.save({"model": model.state_dict(), "opt": opt.state_dict()}, buffer)
     buffer.seek(0)
     saved = torch.load(buffer)
+    if integer_steps:
+        for state in saved["opt"]["state"].values():
+            state["step"] = int(state["step"])
 
     restored = TinyModel()
     restored.load_state_dict(saved["model"])

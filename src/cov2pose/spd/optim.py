@@ -8,6 +8,7 @@ from typing import Any
 
 import torch
 from torch import Tensor
+from torch.optim.adam import adam
 
 from cov2pose.spd.stiefel import StiefelParameter
 
@@ -22,8 +23,8 @@ def _is_stiefel(param: Tensor | tuple[str, Tensor]) -> bool:
 class MixedOptimizer(torch.optim.Optimizer):
     """Riemannian steps for StiefelParameters, Adam for everything else (supplementary A).
 
-    Each parameter group given is split into a Euclidean group (``group["stiefel"] is False``, stepped by Adam
-    with ``lr``, ``betas``, ``eps`` and L2 ``weight_decay``, exactly as ``torch.optim.Adam``) and a Stiefel
+    Each parameter group given is split into a Euclidean group (``group["stiefel"] is False``, stepped by
+    torch's Adam with ``lr``, ``betas``, ``eps`` and L2 ``weight_decay``) and a Stiefel
     group (``group["stiefel"] is True``, ``group["lr"]`` set from ``stiefel_lr``) stepped by
 
         G_T = G - W sym(W^T G),   W <- qf(W - lr G_T)   with diag(R) > 0,
@@ -106,25 +107,40 @@ class MixedOptimizer(torch.optim.Optimizer):
             param.copy_(manifold.retr(param, -group["lr"] * tangent, float64=group["qr_float64"]))
 
     def _adam_step(self, group: dict[str, Any]) -> None:
-        beta1, beta2 = group["betas"]
+        """torch's Adam update (``torch.optim.adam.adam``, what ``torch.optim.Adam`` runs) on the group."""
+        params, grads, exp_avgs, exp_avg_sqs, steps = [], [], [], [], []
         for param in group["params"]:
             if param.grad is None:
                 continue
-            grad = param.grad
-            if grad.is_sparse:
+            if param.grad.is_sparse:
                 raise RuntimeError("MixedOptimizer does not support sparse gradients")
             state = self.state[param]
             if not state:
-                state["step"] = 0
+                state["step"] = torch.tensor(0.0)
                 state["exp_avg"] = torch.zeros_like(param, memory_format=torch.preserve_format)
                 state["exp_avg_sq"] = torch.zeros_like(param, memory_format=torch.preserve_format)
-            state["step"] += 1
-            if group["weight_decay"] != 0:
-                grad = grad.add(param, alpha=group["weight_decay"])
-            exp_avg, exp_avg_sq = state["exp_avg"], state["exp_avg_sq"]
-            exp_avg.lerp_(grad, 1 - beta1)
-            exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
-            bias_correction1 = 1 - beta1 ** state["step"]
-            bias_correction2_sqrt = (1 - beta2 ** state["step"]) ** 0.5
-            denom = (exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(group["eps"])
-            param.addcdiv_(exp_avg, denom, value=-group["lr"] / bias_correction1)
+            elif not torch.is_tensor(state["step"]):  # a state saved by cov2pose 0.1.0 counts steps as an int
+                state["step"] = torch.tensor(float(state["step"]))
+            params.append(param)
+            grads.append(param.grad)
+            exp_avgs.append(state["exp_avg"])
+            exp_avg_sqs.append(state["exp_avg_sq"])
+            steps.append(state["step"])
+        if not params:
+            return
+        beta1, beta2 = group["betas"]
+        adam(
+            params,
+            grads,
+            exp_avgs,
+            exp_avg_sqs,
+            [],
+            steps,
+            amsgrad=False,
+            beta1=beta1,
+            beta2=beta2,
+            lr=group["lr"],
+            weight_decay=group["weight_decay"],
+            eps=group["eps"],
+            maximize=False,
+        )
