@@ -27,14 +27,17 @@ def main() -> None:
     parser.add_argument("--jpg", action="store_true", help="write rgb as JPEG")
     args = parser.parse_args()
 
+    from cov2pose.data.synthetic import SynthSpec
     from cov2pose.data.synthetic.generator import SceneRenderer, generate_dataset, resolve_objects
-    from cov2pose.data.synthetic.layout import SceneConfig, place_targets
-    from cov2pose.render import Instance, default_intrinsics
+    from cov2pose.data.synthetic.layout import place_targets
+    from cov2pose.render import Instance
 
     w, h, n = args.width, args.height, args.images
-    K = default_intrinsics(w, h)
+    fmt = "jpg" if args.jpg else "png"
+    spec = SynthSpec(n_train=n, n_test=0, width=w, height=h, rgb_format=fmt)
+    K = spec.K
     models = resolve_objects(None)
-    state = SceneRenderer(models, w, h, K, SceneConfig(), seed=0)
+    state = SceneRenderer(models, spec)
     rng = np.random.default_rng(0)
     layouts = [place_targets(rng, state.centers, state.radii, K, w, h, state.config) for _ in range(n)]
     state.render_image(rng)  # warm-up: shader compilation, first texture use
@@ -57,12 +60,10 @@ def main() -> None:
     image_rate, image_cpu = rates(full_images)
     state.close()
 
-    fmt = "jpg" if args.jpg else "png"
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "synth")
         # includes the renderer start-up and writing models/
-        kwargs = dict(n_train=n, n_test=0, width=w, height=h, progress=False, rgb_format=fmt)
-        write_rate, write_cpu = rates(lambda: generate_dataset(out, **kwargs))
+        write_rate, write_cpu = rates(lambda: generate_dataset(out, spec, progress=False))
 
     print(
         f"default scene: objects {', '.join(m.name for m in models)}, {w}x{h}, {n} images, "

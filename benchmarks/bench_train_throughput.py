@@ -27,26 +27,25 @@ def _timed(fn, steps: int) -> float:
 
 
 def _module(cfg, split=None):
-    from cov2pose.engine.config import network_config
     from cov2pose.engine.lightning_module import PoseLitModule
     from cov2pose.models import build_model
     from cov2pose.pose import TranslationNormalizer
 
-    model = build_model({**network_config(cfg["model"]), "pretrained": False})
-    if cfg["model"]["trainable_stages"] is not None:
+    model = build_model(cfg.model.network().without_downloads(), regularizer_weight=cfg.loss.weight)
+    if cfg.model.trainable_stages is not None:
         from cov2pose.engine.backbone_split import BackboneSplit
 
-        split = BackboneSplit(model.backbone, int(cfg["model"]["trainable_stages"]))
+        split = BackboneSplit(model.backbone, cfg.model.trainable_stages)
         split.freeze_prefix()
     normalizer = TranslationNormalizer(t_min=[-100.0, -100.0, 300.0], t_range=[200.0, 200.0, 400.0])
-    module = PoseLitModule(model, cfg, normalizer, split=split)
+    module = PoseLitModule(model, cfg.optim, normalizer, split=split)
     optimizer = module.configure_optimizers()["optimizer"]
     return module, model, split, optimizer
 
 
 def measure(name: str, cfg, batch: int, steps: int, cached: bool) -> dict:
     module, model, split, optimizer = _module(cfg)
-    h, w = cfg["model"]["input_size"]
+    h, w = cfg.model.input_size
     images = torch.randn(batch, 3, h, w)
     poses = {"R": torch.eye(3).expand(batch, 3, 3).clone(), "t": torch.tensor([[0.0, 0.0, 500.0]] * batch)}
     model.train()
@@ -91,7 +90,7 @@ def main() -> None:
         measure(
             "demo: cached prefix, last stages + SPD head",
             demo,
-            int(demo["trainer"]["batch_size"]),
+            demo.trainer.batch_size,
             args.steps,
             cached=True,
         ),

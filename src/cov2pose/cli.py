@@ -1,8 +1,9 @@
 """The ``cov2pose`` command.
 
 Each subcommand lives in the subpackage that implements it and exposes two functions:
-``add_arguments(parser)`` and ``run(args) -> int``. They are imported lazily so that
-``cov2pose --help`` stays fast and one broken subcommand cannot break the others.
+``add_arguments(parser)`` (light: it imports nothing heavy, so that ``cov2pose --help`` stays fast) and
+``run(args) -> int``, which imports what it needs. An error that says what to fix (``ValueError``,
+``OSError``, :class:`cov2pose.errors.UserError`) is printed here as one line, with exit status 2.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+
+from cov2pose.errors import UserError
 
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -27,13 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if not exc.name or not module_name.startswith(exc.name):
-                raise
-            p.set_defaults(_unavailable=f"'cov2pose {name}' is not built yet ({module_name} is missing)")
-            continue
+        module = importlib.import_module(module_name)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser
@@ -51,14 +48,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    if getattr(args, "_unavailable", None):
-        print(f"cov2pose: {args._unavailable}", file=sys.stderr)
-        return 3
     try:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print("cov2pose: interrupted", file=sys.stderr)
         return 130
+    except (ValueError, OSError, UserError) as exc:
+        print(f"cov2pose {args.command}: {one_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def one_line(exc: BaseException) -> str:
+    """The exception's message on one line (YAML and OS errors span several)."""
+    return " ".join(line.strip() for line in str(exc).splitlines() if line.strip()) or type(exc).__name__
 
 
 if __name__ == "__main__":

@@ -49,7 +49,7 @@ def tiny_dataset(tmp_path_factory):
 def tiny_cfg(tiny_dataset, tmp_path):
     from cov2pose.engine.config import load_config
 
-    def make(*overrides: str) -> dict:
+    def make(*overrides: str):
         return load_config(
             None,
             [f"data.root={tiny_dataset}", f"trainer.out_dir={tmp_path / 'run'}", *TINY_OVERRIDES, *overrides],

@@ -1,8 +1,22 @@
 from __future__ import annotations
 
+import dataclasses
+import json
+from pathlib import Path
+
 import pytest
 
-from cov2pose.engine.config import apply_overrides, config_names, load_config
+from cov2pose.engine.config import (
+    CONFIG_DIR,
+    Config,
+    apply_overrides,
+    config_names,
+    dump_config,
+    load_config,
+)
+from cov2pose.models import ModelConfig
+
+FIXTURES = Path(__file__).parent / "fixtures"
 
 
 def test_every_dataset_has_a_shipped_config():
@@ -13,18 +27,29 @@ def test_every_dataset_has_a_shipped_config():
 def test_paper_configs_carry_the_papers_settings(name):
     # section 5.3 and supplementary A of the paper
     cfg = load_config(f"configs/{name}.yaml")
-    model, optim, trainer = cfg["model"], cfg["optim"], cfg["trainer"]
-    assert model["backbone"] == "tf_efficientnet_b6" and model["input_size"] == [528, 528]
-    assert model["head"] == "spd" and model["reeig_eps"] == 1e-4 and model["spd_dims"] is None
-    assert optim["lr"] == 1e-4 and optim["stiefel_lr"] == 1e-2
-    assert optim["plateau_factor"] == 0.5 and optim["plateau_patience"] == 4
-    assert cfg["loss"]["weight"] == 1e-3
-    assert trainer["batch_size"] == 8
-    assert trainer["max_epochs"] == (20 if name == "ycbv" else 30)
-    assert cfg["data"]["val_fraction"] == 0.1
+    model, optim, trainer = cfg.model, cfg.optim, cfg.trainer
+    assert model.backbone == "tf_efficientnet_b6" and model.input_size == (528, 528) and model.pretrained
+    assert model.head == "spd" and model.reeig_eps == 1e-4 and model.spd_dims is None
+    assert optim.lr == 1e-4 and optim.stiefel_lr == 1e-2
+    assert optim.plateau_factor == 0.5 and optim.plateau_patience == 4
+    assert cfg.loss.weight == 1e-3
+    assert trainer.batch_size == 8
+    assert trainer.max_epochs == (20 if name == "ycbv" else 30)
+    assert cfg.data.val_fraction == 0.1
     assert (
-        cfg["data"]["train_splits"]
-        == {"lm": ["train"], "lmo": ["train_pbr"], "ycbv": ["train_real", "train_pbr"]}[name]
+        cfg.data.train_splits
+        == {"lm": ("train",), "lmo": ("train_pbr",), "ycbv": ("train_real", "train_pbr")}[name]
+    )
+
+
+def test_the_defaults_are_the_papers_settings():
+    cfg = Config()
+    assert cfg.model.network() == ModelConfig()  # one set of network defaults, the engine's included
+    assert (cfg.loss.weight, cfg.optim.lr, cfg.optim.stiefel_lr, cfg.trainer.batch_size) == (
+        1e-3,
+        1e-4,
+        1e-2,
+        8,
     )
 
 
@@ -44,11 +69,21 @@ def test_overrides_are_parsed_as_yaml():
             "model.weights=null",
             "optim.lr=5e-4",
             "data.objects=[2]",
+            "loss.weight=1e-2",
         ],
     )
-    assert cfg["data"]["root"] == "/data/lm" and cfg["model"]["head"] == "mlp"
-    assert cfg["trainer"]["max_epochs"] == 3 and cfg["model"]["pool_to"] == [8, 8]
-    assert cfg["model"]["weights"] is None and cfg["optim"]["lr"] == 5e-4 and cfg["data"]["objects"] == [2]
+    assert cfg.data.root == "/data/lm" and cfg.model.head == "mlp"
+    assert cfg.trainer.max_epochs == 3 and cfg.model.pool_to == (8, 8)
+    assert cfg.model.weights is None and cfg.optim.lr == 5e-4 and cfg.data.objects == (2,)
+    assert cfg.loss.weight == 1e-2
+
+
+def test_a_config_cannot_change_after_it_is_built():
+    cfg = load_config("lm")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.trainer.max_epochs = 3
+    assert apply_overrides(cfg, ["trainer.max_epochs=3"]).trainer.max_epochs == 3
+    assert cfg.trainer.max_epochs == 30
 
 
 def test_unknown_key_is_named_with_a_suggestion():
@@ -63,19 +98,24 @@ def test_unknown_key_is_named_with_a_suggestion():
 def test_unknown_key_in_a_yaml_file_is_named(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("model:\n  backbon: resnet18\n")
-    with pytest.raises(ValueError, match=r"bad.yaml: unknown key 'model.backbon'"):
+    with pytest.raises(ValueError, match=r"bad.yaml: unknown key 'model.backbon'.*did you mean 'backbone'"):
         load_config(path)
 
 
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("data.objects=[]", "non-empty list of object ids"),
-        ("model.input_size=[528]", "model.input_size"),
-        ("data.val_fraction=1.5", "data.val_fraction"),
-        ("trainer.batch_size=0", "trainer.batch_size"),
-        ("data.kind=kitti", "data.kind"),
+        ("data.objects=[]", r"data.objects=\[\]: expected a non-empty list of object ids"),
+        ("model.input_size=[528]", r"model.input_size=\[528\]: expected \[height, width\]"),
+        ("data.val_fraction=1.5", "data.val_fraction=1.5: expected"),
+        ("trainer.batch_size=0", "trainer.batch_size=0: expected an integer >= 1"),
+        ("data.kind=kitti", "data.kind='kitti': expected one of 'bop', 'cambridge', 'speedplus'"),
         ("data.cache_features=true", "freeze_backbone"),
+        ("loss.weight=-1", "loss.weight=-1: expected"),
+        ("optim.plateau_factor=2", "optim.plateau_factor=2: expected"),
+        ("model.head=spdnet", "model.head='spdnet': expected one of"),
+        ("model.freeze_backbone=maybe", "model.freeze_backbone='maybe': expected true or false"),
+        ("synth.scene.elevaton=[0, 90]", "synth.scene: unknown key 'elevaton'; did you mean 'elevation'"),
     ],
 )
 def test_bad_values_are_refused_naming_the_key(override, message):
@@ -89,32 +129,64 @@ def test_missing_config_file_lists_the_shipped_ones():
 
 
 def test_unknown_backbone_is_refused_by_name():
-    from cov2pose.engine.config import check_backbone_name
-
-    check_backbone_name("efficientnet_lite0")
-    check_backbone_name("tf_efficientnet_b6")
-    with pytest.raises(ValueError, match="efficientnet_b66"):
-        check_backbone_name("efficientnet_b66")
+    load_config("lm", ["model.backbone=efficientnet_lite0"])
+    with pytest.raises(ValueError, match="model.backbone='efficientnet_b66': unknown backbone"):
+        load_config("lm", ["model.backbone=efficientnet_b66"])
 
 
 def test_free_form_scene_settings_accept_new_keys():
     cfg = load_config("demo", ["synth.scene.elevation=[0, 90]", "synth.scene.occluder_size=[0.3, 0.5]"])
-    assert cfg["synth"]["scene"]["elevation"] == [0, 90]
-    assert cfg["synth"]["scene"]["occluder_size"] == [0.3, 0.5]
+    assert cfg.synth.scene["elevation"] == [0, 90]
+    assert cfg.synth.scene["occluder_size"] == [0.3, 0.5]
 
 
-def test_network_config_drops_engine_keys_only():
-    from cov2pose.engine.config import network_config
-    from cov2pose.models import DEFAULT_MODEL_CONFIG
-
+def test_network_drops_engine_keys_only():
     cfg = load_config("demo")
-    assert set(network_config(cfg["model"])) == set(DEFAULT_MODEL_CONFIG)
+    network = cfg.model.network()
+    assert type(network) is ModelConfig and cfg.model.trainable_stages == 1
+    assert {**network.to_dict(), "trainable_stages": 1} == cfg.model.to_dict()
 
 
 @pytest.mark.parametrize("variant", ["mlp_head", "channel_spd", "log_tangent", "euler_spd", "gap_mlp"])
 def test_ablation_configs_change_only_the_head(variant):
-    base, ablation = load_config("lmo"), load_config(f"lmo_{variant}")
+    base, ablation = load_config("lmo").to_dict(), load_config(f"lmo_{variant}").to_dict()
     assert ablation["model"].pop("head") != base["model"].pop("head") == "spd"
     assert ablation["trainer"].pop("out_dir") != base["trainer"].pop("out_dir")
     ablation.pop("name"), base.pop("name")
     assert ablation == base
+    assert "extends: lmo" in (CONFIG_DIR / f"lmo_{variant}.yaml").read_text()
+
+
+def test_extends_starts_from_a_file_beside_or_a_shipped_config(tmp_path):
+    (tmp_path / "base.yaml").write_text("extends: lm\ntrainer:\n  max_epochs: 5\n  batch_size: 4\n")
+    (tmp_path / "child.yaml").write_text("extends: base\ntrainer:\n  max_epochs: 7\n")
+    cfg = load_config(tmp_path / "child.yaml")
+    assert (cfg.trainer.max_epochs, cfg.trainer.batch_size, cfg.data.objects) == (
+        7,
+        4,
+        load_config("lm").data.objects,
+    )
+    (tmp_path / "loop.yaml").write_text("extends: loop\n")
+    with pytest.raises(ValueError, match="in a circle"):
+        load_config(tmp_path / "loop.yaml")
+    (tmp_path / "typo.yaml").write_text("extends: base\ntrainer:\n  max_epoch: 7\n")
+    with pytest.raises(ValueError, match=r"typo.yaml: unknown key 'trainer.max_epoch'"):
+        load_config(tmp_path / "typo.yaml")
+
+
+def test_dumped_config_loads_to_the_same_config(tmp_path):
+    cfg = load_config("demo", ["data.root=/data/x", "model.pool_to=[2, 2]"])
+    path = tmp_path / "again.yaml"
+    path.write_text(dump_config(cfg))
+    assert load_config(path) == cfg
+    assert Config.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+
+
+def test_a_checkpoint_config_of_cov2pose_0_1_0_still_loads():
+    # JSON as cov2pose 0.1.0 stored it in a checkpoint's metadata (plain dicts, the demo config)
+    old = json.loads((FIXTURES / "checkpoint_config_v0.1.0.json").read_text())
+    cfg = Config.from_dict(old["config"])
+    expected = load_config("demo", ["data.root=/data/demo/data", "trainer.out_dir=/data/demo/run"])
+    assert cfg == expected
+    assert ModelConfig.from_dict(old["model_config"]) == expected.model.network()
+    assert cfg.to_dict() == old["config"]

@@ -36,7 +36,7 @@ def test_ddp_two_cpu_processes_split_the_data(tiny_cfg, tmp_path):
     meta = read_metadata(best)
     # each of the 2 ranks sees half of the training split per epoch
     per_rank = -(-meta["train_size"] // 2)
-    assert meta["global_step"] == -(-per_rank // cfg["trainer"]["batch_size"])
+    assert meta["global_step"] == -(-per_rank // cfg.trainer.batch_size)
     assert (
         "ddp" in (proc.stdout + proc.stderr).lower() or "distributed" in (proc.stdout + proc.stderr).lower()
     )

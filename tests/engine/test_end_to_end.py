@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from cov2pose.engine.checkpoint import load_state_dict, read_metadata
+from cov2pose.engine.config import apply_overrides
 from cov2pose.engine.evaluation import evaluate
 from cov2pose.engine.prediction import predict
 from cov2pose.engine.training import train
@@ -63,7 +64,7 @@ def test_train_evaluate_predict(tiny_cfg, tiny_dataset, tmp_path):
     assert (result.run_dir / "curves.png").is_file()
 
     out = tmp_path / "eval"
-    metrics = evaluate(cfg["trainer"]["out_dir"], tiny_dataset, out, progress=False)
+    metrics = evaluate(cfg.trainer.out_dir, tiny_dataset, out, progress=False)
     n_test = len(_test_images(tiny_dataset))
     rows = list(csv.reader((out / "results.csv").open()))
     assert rows[0] == ["scene_id", "im_id", "obj_id", "score", "R", "t", "time"] and len(rows) == n_test + 1
@@ -147,10 +148,9 @@ def test_interrupt_leaves_a_resumable_checkpoint(tiny_cfg, how):
     assert stopped.status == "interrupted" and "trainer.resume=auto" in stopped.message
     ckpt = stopped.run_dir / "checkpoints" / "last.ckpt"
     assert torch.load(ckpt, weights_only=True)["global_step"] == 7
-    cfg["trainer"]["resume"] = "auto"
-    [resumed] = train(cfg)
+    [resumed] = train(apply_overrides(cfg, ["trainer.resume=auto"]))
     assert resumed.status == "finished"
-    steps_per_epoch = -(-read_metadata(resumed.last)["train_size"] // cfg["trainer"]["batch_size"])
+    steps_per_epoch = -(-read_metadata(resumed.last)["train_size"] // cfg.trainer.batch_size)
     assert read_metadata(resumed.last)["global_step"] == 2 * steps_per_epoch
 
 

@@ -21,11 +21,10 @@ from cov2pose.engine.training import train
 @pytest.fixture
 def untrained_checkpoint(tiny_cfg, tiny_dataset, tmp_path):
     """A valid checkpoint for object 1 of the tiny dataset, without training (weights at initialisation)."""
-    from cov2pose.engine.config import network_config
     from cov2pose.models import build_model
 
     cfg = tiny_cfg()
-    model = build_model(network_config(cfg["model"]))
+    model = build_model(cfg.model.network())
     scene = tiny_dataset / "test" / "000000"
     K = next(iter(json.loads((scene / "scene_camera.json").read_text()).values()))["cam_K"]
     diameter = json.loads((tiny_dataset / "models" / "models_info.json").read_text())["1"]["diameter"]
@@ -35,8 +34,8 @@ def untrained_checkpoint(tiny_cfg, tiny_dataset, tmp_path):
         "K": np.reshape(K, (3, 3)).tolist(),
         "image_size": [96, 128],
         "input_size": [64, 96],
-        "config": cfg,
-        "model_config": model.config,
+        "config": cfg.to_dict(),
+        "model_config": model.config.to_dict(),
         "normalizer": {"t_min": [-100.0, -100.0, 200.0], "t_range": [200.0, 200.0, 400.0]},
         "model_info": {
             "diameter": diameter,
@@ -149,3 +148,13 @@ def test_evaluate_cli_refuses_pickled_code(tiny_dataset, tmp_path, capsys):
     code = main(["evaluate", str(evil), "--data", str(tiny_dataset), "--out", str(tmp_path / "eval")])
     assert code == 2 and "refused to load" in capsys.readouterr().err
     assert not marker.exists()
+
+
+def test_cli_prints_an_unreadable_image_as_one_line(untrained_checkpoint, tiny_dataset, tmp_path, capsys):
+    root = _copy_dataset(tiny_dataset, tmp_path / "broken")
+    first = sorted((root / "test" / "000000" / "rgb").glob("*.png"))[0]
+    first.write_bytes(b"")  # a zero-byte PNG: the data layer raises ImageReadError, an OSError
+    code = main(["evaluate", str(untrained_checkpoint), "--data", str(root), "--out", str(tmp_path / "eval")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("cov2pose evaluate: ") and first.name in err
+    assert err.count("\n") == 1 and "Traceback" not in err

@@ -4,12 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from cov2pose.engine.lightning_module import (
-    NonFiniteLossError,
-    PoseLitModule,
-    forward_pose,
-    group_learning_rates,
-)
+from cov2pose.engine.config import OptimConfig
+from cov2pose.engine.lightning_module import NonFiniteLossError, PoseLitModule, forward_pose
 from cov2pose.pose import TranslationNormalizer, add_distances, random_rotation
 
 
@@ -28,18 +24,10 @@ def tiny_model():
     ).eval()
 
 
-def _module(model, cfg=None):
-    cfg = cfg or {
-        "optim": {
-            "lr": 1e-3,
-            "stiefel_lr": 1e-2,
-            "weight_decay": 0.0,
-            "plateau_factor": 0.5,
-            "plateau_patience": 4,
-        }
-    }
+def _module(model):
+    optim = OptimConfig(lr=1e-3, stiefel_lr=1e-2, plateau_factor=0.5, plateau_patience=4)
     normalizer = TranslationNormalizer(t_min=[-50.0, -50.0, 300.0], t_range=[100.0, 100.0, 200.0])
-    return PoseLitModule(model, cfg, normalizer, points=torch.randn(50, 3) * 30, diameter=100.0)
+    return PoseLitModule(model, optim, normalizer, points=torch.randn(50, 3) * 30, diameter=100.0)
 
 
 def test_cached_features_give_the_same_output_as_images(tiny_model):
@@ -103,14 +91,18 @@ def test_training_step_normalises_targets_and_logs_parts(tiny_model):
 def test_optimizer_has_a_stiefel_and_a_euclidean_group_and_plateau_scheduler(tiny_model):
     module = _module(tiny_model)
     conf = module.configure_optimizers()
-    rates = group_learning_rates(conf["optimizer"])
-    assert rates == {"euclidean": 1e-3, "stiefel": 1e-2}
+
+    def rates():  # what LearningRateMonitor logs as lr/<group name>
+        return {g["name"]: g["lr"] for g in conf["optimizer"].param_groups}
+
+    assert rates() == {"euclidean": 1e-3, "stiefel": 1e-2}
+    assert [g["stiefel"] for g in conf["optimizer"].param_groups] == [False, True]
     scheduler = conf["lr_scheduler"]["scheduler"]
     assert isinstance(scheduler, torch.optim.lr_scheduler.ReduceLROnPlateau)
     assert conf["lr_scheduler"]["monitor"] == "val/loss"
     for _ in range(6):  # patience 4: the fifth epoch without improvement halves both groups
         scheduler.step(1.0)
-    assert group_learning_rates(conf["optimizer"]) == {"euclidean": 5e-4, "stiefel": 5e-3}
+    assert rates() == {"euclidean": 5e-4, "stiefel": 5e-3}
 
 
 def test_backbone_split_prefix_then_suffix_is_the_backbone(tiny_model):

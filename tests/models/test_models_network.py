@@ -3,11 +3,11 @@ from __future__ import annotations
 import pytest
 import torch
 
-from cov2pose.models import DEFAULT_MODEL_CONFIG, HEAD_NAMES, Cov2Pose, build_model
+from cov2pose.models import HEAD_NAMES, Cov2Pose, ModelConfig, build_model
 from cov2pose.pose import random_rotation
 
 # resnet10t: a small timm CNN (512 channels at stride 32); 128 x 128 input -> 4 x 4 map, N = 16
-TINY = {"backbone": "resnet10t", "input_size": [128, 128], "head_dtype": "float32"}
+TINY = {"backbone": "resnet10t", "pretrained": False, "input_size": [128, 128], "head_dtype": "float32"}
 
 
 def _images(batch=2, size=(128, 128), seed=0):
@@ -73,7 +73,9 @@ def test_every_cnn_head_builds_and_runs(head):
 
 def test_token_covariance_variant_on_a_tiny_vit():
     torch.manual_seed(0)
-    model = build_model({"backbone": "vit_tiny_patch16_224", "input_size": [64, 64], "head": "token_spd"})
+    model = build_model(
+        ModelConfig(backbone="vit_tiny_patch16_224", pretrained=False, input_size=(64, 64), head="token_spd")
+    )
     assert model.backbone.kind == "tokens" and model.feature_shape == (16, 192)
     assert model.head.dims == [16, 8, 4]
     out = model(_images(size=(64, 64)))
@@ -101,8 +103,8 @@ def test_frozen_backbone_gets_no_gradient_and_stays_in_eval():
 
 def test_config_is_complete_and_rebuilds_the_same_network(tiny_model):
     cfg = tiny_model.config
-    assert set(cfg) == set(DEFAULT_MODEL_CONFIG)
-    assert cfg["backbone"] == "resnet10t" and cfg["spd_dims"] is None
+    assert isinstance(cfg, ModelConfig) and ModelConfig.from_dict(cfg.to_dict()) == cfg
+    assert cfg.backbone == "resnet10t" and cfg.spd_dims is None and cfg.input_size == (128, 128)
     rebuilt = build_model(cfg)
     rebuilt.load_state_dict(tiny_model.state_dict())
     tiny_model.eval(), rebuilt.eval()
@@ -132,7 +134,7 @@ def test_integer_images_are_refused(tiny_model):
 @pytest.mark.parametrize(
     ("override", "match"),
     [
-        ({"head": "spdnet"}, r"unknown head 'spdnet'.*gap_mlp"),
+        ({"head": "spdnet"}, r"model.head='spdnet': expected one of .*gap_mlp"),
         ({"spd_dims": [16, 8, 3]}, "last size to be 4"),
         ({"head": "euler_spd", "spd_dims": [16, 8, 4]}, "last size to be 3"),
         ({"spd_dims": [17, 8, 4]}, "N = 16"),
@@ -144,10 +146,10 @@ def test_integer_images_are_refused(tiny_model):
         ({"pool_to": [2]}, "pool_to"),
         ({"head": "channel_spd", "pool_to": [2, 2]}, "pool_to"),
         ({"head": "token_spd"}, "ViT"),
-        ({"backbone": "resnet10"}, "unknown backbone 'resnet10'.*timm.list_models"),
+        ({"backbone": "resnet10"}, r"model.backbone='resnet10': unknown backbone.*timm.list_models"),
         ({"pretrained": "imagenet-lite0"}, "efficientnet_lite0"),
         ({"input_size": [16, 16]}, "smaller than the 4 x 4"),
-        ({"spd_dim": [16, 8, 4]}, r"unknown model config key\(s\) \['spd_dim'\]"),
+        ({"spd_dim": [16, 8, 4]}, r"unknown key 'model.spd_dim'; did you mean 'spd_dims'"),
     ],
 )
 def test_bad_config_is_refused_clearly(override, match):
@@ -158,3 +160,32 @@ def test_bad_config_is_refused_clearly(override, match):
 def test_weights_file_missing_is_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="nope.safetensors"):
         build_model({**TINY, "weights": str(tmp_path / "nope.safetensors")})
+
+
+def test_the_defaults_are_the_papers_network():
+    # section 5.3: ImageNet-pretrained EfficientNet-B6 at 528 x 528, the SPD head, ReEig eps 1e-4
+    cfg = ModelConfig()
+    assert (cfg.backbone, cfg.pretrained, cfg.input_size) == ("tf_efficientnet_b6", True, (528, 528))
+    assert (cfg.head, cfg.spd_dims, cfg.reeig_eps, cfg.head_dtype) == ("spd", None, 1e-4, "float64")
+    assert cfg.without_downloads().pretrained is False and cfg.without_downloads().weights is None
+
+
+def test_regularizer_weight_reaches_every_head_with_a_6d_regulariser():
+    for head in ("spd", "channel_spd", "mlp", "gap_mlp"):
+        model = build_model({**TINY, "head": head}, regularizer_weight=0.25)
+        assert model.head.regularizer_weight == 0.25, head
+
+
+def test_the_loss_regulariser_scales_with_its_weight():
+    # eq. 10: loss = rotation + translation + lambda * regulariser, so two lambdas differ by
+    # (lambda_2 - lambda_1) * regulariser on the same output
+    torch.manual_seed(0)
+    light = build_model(TINY, regularizer_weight=1e-3)
+    torch.manual_seed(0)
+    heavy = build_model(TINY, regularizer_weight=1.0)
+    out = light(_images())
+    R_gt, t_gt = _targets()
+    a, b = light.compute_loss(out, R_gt, t_gt), heavy.compute_loss(out, R_gt, t_gt)
+    assert float(a["regularizer"].detach()) > 0
+    torch.testing.assert_close(b["loss"] - a["loss"], (1.0 - 1e-3) * a["regularizer"])
+    torch.testing.assert_close(a["loss"], a["rotation"] + a["translation"] + 1e-3 * a["regularizer"])

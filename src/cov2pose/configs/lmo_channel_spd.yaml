@@ -1,42 +1,9 @@
-# LM-O ablation: (B) channel covariance (C x C) instead of the spatial one, through the same SPD head.
+# LM-O ablation (B): channel covariance (C x C) instead of the spatial one, through the same SPD head.
 # Everything else as in lmo.yaml (the paper's setting).
 #   cov2pose train configs/lmo_channel_spd.yaml data.root=/data/bop/lmo
+extends: lmo
 name: lmo_channel_spd
-seed: 0
-data:
-  kind: bop
-  name: lmo
-  root: null
-  objects: [1, 5, 6, 8, 9, 10, 11, 12]  # the 8 LM-O objects of Table 2
-  train_splits: [train_pbr]
-  test_split: test
-  targets_only: false
-  val_fraction: 0.1
-  min_visib_fract: 0.1
-  augment: true
-  num_workers: 4
 model:
-  backbone: tf_efficientnet_b6  # ImageNet weights: timm hub, or model.weights=/path/to/b6.safetensors offline
-  pretrained: true
-  weights: null
-  input_size: [528, 528]  # 17 x 17 feature map -> 289 x 289 spatial covariance
   head: channel_spd
-  spd_dims: null  # automatic: 289 -> 128 -> 32 -> 16 -> 4 (4 BiMap + ReEig layers)
-  pool_to: null
-  reeig_eps: 1.0e-4
-  head_dtype: float64
-  freeze_backbone: false
-loss:
-  weight: 1.0e-3  # lambda
-optim:
-  lr: 1.0e-4  # Adam, Euclidean parameters
-  stiefel_lr: 1.0e-2  # Riemannian step + QR retraction, BiMap weights
-  plateau_factor: 0.5
-  plateau_patience: 4
 trainer:
   out_dir: runs/lmo_channel_spd
-  max_epochs: 30
-  batch_size: 8
-  accelerator: auto
-  devices: 1  # the paper: 4 GPUs (trainer.devices=4 trainer.strategy=ddp)
-  precision: 32-true

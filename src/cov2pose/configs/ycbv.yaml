@@ -21,7 +21,7 @@ model:
   weights: null
   input_size: [528, 528]  # 17 x 17 feature map -> 289 x 289 spatial covariance
   head: spd
-  spd_dims: null  # automatic: 289 -> 128 -> 32 -> 16 -> 4 (4 BiMap + ReEig layers)
+  spd_dims: null  # automatic sizes, N -> ... -> 4 over 4 BiMap + ReEig layers (models.auto_spd_dims)
   pool_to: null
   reeig_eps: 1.0e-4
   head_dtype: float64

@@ -137,12 +137,11 @@ def load_pose_model(path: str | Path, map_location: str | torch.device = "cpu"):
     The network is rebuilt from the config in the metadata with ``pretrained=False`` (the checkpoint holds
     every weight), so loading needs no network access and no pretrained-weight file.
     """
-    from cov2pose.models import build_model
+    from cov2pose.models import ModelConfig, build_model
 
     state, meta = load_state_dict(path)
-    model_cfg = dict(meta["model_config"])
-    model_cfg.update(pretrained=False, weights=None)
-    model = build_model(model_cfg)
+    config = ModelConfig.from_dict(meta["model_config"], source=f"{resolve_checkpoint(path)}: model_config")
+    model = build_model(config.without_downloads())
     missing, unexpected = model.load_state_dict(state, strict=False)
     if missing or unexpected:
         raise ValueError(

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,13 +23,7 @@ def run(args: argparse.Namespace) -> int:
     from cov2pose.engine.demo import run_demo
     from cov2pose.engine.evaluation import summarize
 
-    try:
-        metrics = run_demo(
-            args.out, quick=args.quick, overrides=args.overrides, progress=not args.no_progress
-        )
-    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as exc:
-        print(f"cov2pose demo: {exc}", file=sys.stderr)
-        return 2
+    metrics = run_demo(args.out, quick=args.quick, overrides=args.overrides, progress=not args.no_progress)
     out = Path(args.out)
     timing = ", ".join(f"{k} {v:.0f} s" for k, v in metrics["timing_s"].items())
     print()

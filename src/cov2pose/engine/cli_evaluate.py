@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,22 +20,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cov2pose.engine.checkpoint import UnsafeCheckpointError
     from cov2pose.engine.evaluation import evaluate, summarize
 
-    try:
-        metrics = evaluate(
-            args.checkpoint,
-            args.data,
-            args.out,
-            split=args.split,
-            batch_size=args.batch_size,
-            num_vis=args.num_vis,
-            device=args.device,
-        )
-    except (UnsafeCheckpointError, ValueError, FileNotFoundError) as exc:
-        print(f"cov2pose evaluate: {exc}", file=sys.stderr)
-        return 2
+    options = {name: getattr(args, name) for name in ("split", "batch_size", "num_vis", "device")}
+    metrics = evaluate(args.checkpoint, args.data, args.out, **options)
     print(summarize(metrics))
     print(f"wrote {args.out}/results.csv, metrics.json, report.md and vis/")
     return 0

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,20 +17,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cov2pose.engine.checkpoint import UnsafeCheckpointError
     from cov2pose.engine.prediction import predict
 
-    try:
-        rows = predict(
-            args.checkpoint,
-            args.inputs,
-            args.out,
-            vis_dir=args.vis,
-            batch_size=args.batch_size,
-            device=args.device,
-        )
-    except (UnsafeCheckpointError, ValueError, FileNotFoundError) as exc:
-        print(f"cov2pose predict: {exc}", file=sys.stderr)
-        return 2
+    options = {"vis_dir": args.vis, "batch_size": args.batch_size, "device": args.device}
+    rows = predict(args.checkpoint, args.inputs, args.out, **options)
     print(f"wrote {len(rows)} poses to {args.out}" + (f" and pictures to {args.vis}" if args.vis else ""))
     return 0

@@ -26,23 +26,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from cov2pose.engine.config import load_config
+    from cov2pose.engine.training import train
 
     overrides = list(args.overrides)
     if args.resume is not None:
         overrides.append(f"trainer.resume={args.resume}")
-    try:
-        cfg = load_config(args.config, overrides)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"cov2pose train: {exc}", file=sys.stderr)
-        return 2
-    from cov2pose.engine.training import train
-    from cov2pose.models import PretrainedWeightsUnavailable
-
-    try:
-        results = train(cfg)
-    except (ValueError, FileNotFoundError, FileExistsError, PretrainedWeightsUnavailable) as exc:
-        print(f"cov2pose train: {exc}", file=sys.stderr)
-        return 2
+    results = train(load_config(args.config, overrides))
     code = 0
     for result in results:
         if result.status == "finished":

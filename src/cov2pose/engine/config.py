@@ -1,106 +1,275 @@
-"""Experiment configs: YAML files over built-in defaults, with dotted command-line overrides.
+"""Experiment configs: one typed description, YAML files over its defaults, dotted command-line overrides.
 
-A config is a plain nested dict with the sections ``data``, ``model``, ``loss``, ``optim`` and ``trainer``
-(plus ``seed`` and ``name``). The defaults below are the paper's settings (section 5.3, supplementary A);
-each YAML in ``cov2pose/configs`` states what differs for its dataset, and ``key.sub=value`` overrides on the
-command line are parsed as YAML scalars (``trainer.max_epochs=3``, ``model.pool_to=[8,8]``,
-``model.weights=null``). Unknown keys are errors, so a typo never silently falls back to a default.
+A :class:`Config` has the sections ``data``, ``model``, ``loss``, ``optim``, ``trainer``, ``synth`` and
+``demo`` (plus ``name`` and ``seed``); each section is a frozen dataclass whose defaults are the paper's
+settings (section 5.3, supplementary A) and whose ``__post_init__`` checks its keys. Each YAML in
+``cov2pose/configs`` states what differs from the defaults; ``extends: lmo`` at its top starts from another
+config (a shipped one, or a file beside it). ``key.sub=value`` overrides on the command line are parsed as
+YAML scalars (``trainer.max_epochs=3``, ``model.pool_to=[8,8]``, ``model.weights=null``). Unknown keys are
+errors naming the closest valid one, so a typo never silently falls back to a default.
+
+Adding a key: a field with its default in its section, and its check in that section's ``__post_init__``.
 """
 
 from __future__ import annotations
 
 import copy
-import difflib
 import re
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from cov2pose._typed_config import (
+    Section,
+    check_bool,
+    check_choice,
+    check_dotted_key,
+    check_int,
+    check_ints,
+    check_keys,
+    check_number,
+    check_str,
+    check_strs,
+    merge,
+    normalise,
+    set_dotted,
+    suggest,
+)
+from cov2pose.models.config import ModelConfig
+
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-
 DATASET_KINDS = ("bop", "cambridge", "speedplus")
-# sections whose keys are not fixed here (they are checked by the code that reads them)
-FREE_FORM = {"synth.scene"}
 
-DEFAULTS: dict[str, Any] = {
-    "name": "cov2pose",
-    "seed": 0,
-    "data": {
-        "kind": "bop",  # bop | cambridge | speedplus
-        "name": "lm",  # BOP dataset name (symmetric-object lists, report layout), or a free label
-        "root": None,
-        "objects": [1],  # one model per object id; Cambridge/SPEED+ use a single pseudo-object
-        "train_splits": ["train"],
-        "test_split": "test",
-        "scene": None,  # Cambridge scene folder
-        "targets_only": True,  # restrict the test split to test_targets_bop19.json
-        "val_fraction": 0.1,
-        "min_visib_fract": 0.1,
-        "max_train_images": None,  # cap for quick runs (after the seeded split)
-        "augment": True,
-        "cache_features": False,  # frozen backbone only: run it once per image and train the head on features
-        "num_workers": 0,
-        "eval_points": 2000,  # model points used for ADD(-S) during validation (evaluation uses all)
-    },
-    "model": {
-        "backbone": "tf_efficientnet_b6",
-        "pretrained": True,
-        "weights": None,
-        "input_size": [528, 528],
-        "head": "spd",
-        "spd_dims": None,  # null: automatic, N -> ... -> 4 over 4 BiMap+ReEig layers
-        "pool_to": None,
-        "reeig_eps": 1.0e-4,
-        "head_dtype": "float64",  # the SPD head's precision (covariance + BiMap/ReEig + Cholesky decode)
-        "freeze_backbone": False,
-        "channels_last": True,
-        "cov_normalize": None,  # null | "trace"
-        "mlp_hidden": 256,  # hidden width of the mlp / gap_mlp ablation heads
-        # engine option, not part of the network: train only the last k backbone stages (EfficientNet-style
-        # timm backbones); null = the whole backbone trains (or none with freeze_backbone)
-        "trainable_stages": None,
-    },
-    "loss": {"weight": 1.0e-3},  # lambda of the orthonormality regulariser (eq. 10)
-    "optim": {
-        "lr": 1.0e-4,
-        "stiefel_lr": 1.0e-2,
-        "weight_decay": 0.0,
-        "plateau_factor": 0.5,
-        "plateau_patience": 4,
-        "gradient_clip_val": None,
-    },
-    "trainer": {
-        "out_dir": "runs/cov2pose",
-        "max_epochs": 30,
-        "max_steps": -1,
-        "batch_size": 8,
-        "accelerator": "auto",
-        "devices": 1,
-        "num_nodes": 1,
-        "strategy": "auto",
-        "precision": "32-true",  # e.g. "16-mixed" / "bf16-mixed" on a GPU; the SPD head stays in head_dtype
-        "deterministic": True,
-        "log_every_n_steps": 10,
-        "limit_train_batches": None,
-        "limit_val_batches": None,
-        "progress_bar": True,
-        "resume": None,  # null | "auto" (this run's last.ckpt) | path to a .ckpt
-    },
-    # the synthetic dataset `cov2pose demo` renders (cov2pose.data.synthetic.generate_dataset arguments)
-    "synth": {
-        "objects": None,  # default object names; null = the generator's default set
-        "n_train": 500,
-        "n_test": 100,
-        "width": 640,
-        "height": 480,
-        "occluders": 2,
-        "workers": 1,
-        "scene": {},  # SceneConfig fields: elevation, inplane, apparent_size, ...
-    },
-    "demo": {"quick": []},  # overrides applied by `cov2pose demo --quick`
-}
+
+@dataclass(frozen=True)
+class DataConfig(Section):
+    """Which dataset, object and splits; how the 90/10 split and the loaders are made."""
+
+    kind: str = "bop"  # bop | cambridge | speedplus
+    name: str = "lm"  # BOP dataset name (symmetric-object lists, report layout), or a free label
+    root: str | None = None
+    objects: tuple[int, ...] = (1,)  # one model per object id; Cambridge/SPEED+ use a single pseudo-object
+    train_splits: tuple[str, ...] = ("train",)
+    test_split: str = "test"
+    scene: str | None = None  # Cambridge scene folder
+    targets_only: bool = True  # restrict the test split to test_targets_bop19.json
+    val_fraction: float = 0.1
+    min_visib_fract: float = 0.1
+    max_train_images: int | None = None  # cap for quick runs (after the seeded split)
+    augment: bool = True
+    cache_features: bool = False  # frozen backbone (prefix) only: run it once per image, train on features
+    num_workers: int = 0
+    eval_points: int = 2000  # model points used for ADD(-S) during validation (evaluation uses all)
+
+    def __post_init__(self) -> None:
+        check_choice("data.kind", self.kind, DATASET_KINDS)
+        normalise(
+            self,
+            name=check_str("data.name", self.name),
+            root=check_str("data.root", self.root, optional=True),
+            objects=_object_ids(self.objects),
+            train_splits=check_strs(
+                "data.train_splits",
+                self.train_splits,
+                what="a non-empty list of splits to train on (e.g. [train_pbr])",
+            ),
+            test_split=check_str("data.test_split", self.test_split),
+            scene=check_str("data.scene", self.scene, optional=True),
+            val_fraction=check_number(
+                "data.val_fraction", self.val_fraction, 0.0, 1.0, open_low=True, open_high=True
+            ),
+            min_visib_fract=check_number("data.min_visib_fract", self.min_visib_fract, 0.0, 1.0),
+        )
+        for key in ("targets_only", "augment", "cache_features"):
+            check_bool(f"data.{key}", getattr(self, key))
+        check_int("data.max_train_images", self.max_train_images, 1, optional=True)
+        check_int("data.num_workers", self.num_workers, 0)
+        check_int("data.eval_points", self.eval_points, 1)
+
+
+def _object_ids(objects: Any) -> tuple[int, ...]:
+    if isinstance(objects, int) and not isinstance(objects, bool):
+        objects = [objects]
+    if not isinstance(objects, (list, tuple)) or not objects:
+        raise ValueError(
+            f"data.objects={objects!r}: expected a non-empty list of object ids (one model each)"
+        )
+    ids = check_ints("data.objects", objects, minimum=0, what="object ids, non-negative integers")
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"data.objects={objects!r}: repeated object id")
+    return ids
+
+
+@dataclass(frozen=True)
+class ModelSection(ModelConfig):
+    """The ``model`` section: the network (:class:`~cov2pose.models.ModelConfig`) and one engine option."""
+
+    # train only the last k backbone stages (EfficientNet-style timm backbones); None: the whole backbone
+    # trains (or none, with freeze_backbone)
+    trainable_stages: int | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_int("model.trainable_stages", self.trainable_stages, 0, optional=True)
+        if self.trainable_stages is not None and self.freeze_backbone:
+            raise ValueError(
+                "model.trainable_stages and model.freeze_backbone=true contradict each other; set one"
+            )
+
+    def network(self) -> ModelConfig:
+        """What ``cov2pose.models.build_model`` takes: this section without the engine's option."""
+        return ModelConfig(**{name: getattr(self, name) for name in ModelConfig.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
+class LossConfig(Section):
+    weight: float = 1e-3  # lambda of the orthonormality regulariser (eq. 10)
+
+    def __post_init__(self) -> None:
+        normalise(self, weight=check_number("loss.weight", self.weight, 0.0))
+
+
+@dataclass(frozen=True)
+class OptimConfig(Section):
+    """MixedOptimizer (Adam for Euclidean, Riemannian steps for Stiefel weights) and the plateau schedule."""
+
+    lr: float = 1e-4  # Adam, Euclidean parameters
+    stiefel_lr: float = 1e-2  # Riemannian step + QR retraction, BiMap weights
+    weight_decay: float = 0.0
+    plateau_factor: float = 0.5  # ReduceLROnPlateau on the validation loss
+    plateau_patience: int = 4
+    gradient_clip_val: float | None = None
+
+    def __post_init__(self) -> None:
+        normalise(
+            self,
+            lr=check_number("optim.lr", self.lr, 0.0),
+            stiefel_lr=check_number("optim.stiefel_lr", self.stiefel_lr, 0.0),
+            weight_decay=check_number("optim.weight_decay", self.weight_decay, 0.0),
+            plateau_factor=check_number(
+                "optim.plateau_factor", self.plateau_factor, 0.0, 1.0, open_low=True, open_high=True
+            ),
+            gradient_clip_val=check_number(
+                "optim.gradient_clip_val", self.gradient_clip_val, 0.0, open_low=True, optional=True
+            ),
+        )
+        check_int("optim.plateau_patience", self.plateau_patience, 0)
+
+
+@dataclass(frozen=True)
+class TrainerConfig(Section):
+    """The Lightning Trainer and the run folder."""
+
+    out_dir: str = "runs/cov2pose"
+    max_epochs: int = 30
+    max_steps: int = -1
+    batch_size: int = 8
+    accelerator: str = "auto"
+    devices: int | str = 1  # a count, "auto" or -1 (all)
+    num_nodes: int = 1
+    strategy: str = "auto"
+    precision: str | int = "32-true"  # e.g. "16-mixed" / "bf16-mixed" on a GPU; the SPD head keeps head_dtype
+    deterministic: bool = True
+    log_every_n_steps: int = 10
+    limit_train_batches: int | float | None = None
+    limit_val_batches: int | float | None = None
+    progress_bar: bool = True
+    resume: str | None = None  # null | "auto" (this run's last.ckpt) | path to a .ckpt
+
+    def __post_init__(self) -> None:
+        for key in ("max_epochs", "batch_size", "num_nodes", "log_every_n_steps"):
+            check_int(f"trainer.{key}", getattr(self, key), 1)
+        if self.devices not in ("auto", -1):
+            check_int("trainer.devices", self.devices, 1)
+        if self.max_steps != -1:
+            check_int("trainer.max_steps", self.max_steps, 1)
+        for key in ("limit_train_batches", "limit_val_batches"):
+            check_number(f"trainer.{key}", getattr(self, key), 0.0, optional=True)
+        for key in ("deterministic", "progress_bar"):
+            check_bool(f"trainer.{key}", getattr(self, key))
+        resume = None if self.resume in (None, False, "") else self.resume
+        normalise(
+            self,
+            out_dir=check_str("trainer.out_dir", self.out_dir),
+            accelerator=check_str("trainer.accelerator", self.accelerator),
+            strategy=check_str("trainer.strategy", self.strategy),
+            resume=check_str("trainer.resume", resume, optional=True),
+        )
+
+
+@dataclass(frozen=True)
+class SynthConfig(Section):
+    """The synthetic dataset ``cov2pose demo`` renders (see ``cov2pose.data.synthetic.SynthSpec``)."""
+
+    objects: tuple[str, ...] | None = None  # default object names; None: the generator's default set
+    n_train: int = 500
+    n_test: int = 100
+    width: int = 640
+    height: int = 480
+    occluders: int = 2
+    workers: int = 1
+    scene: dict[str, Any] = field(default_factory=dict)  # SceneConfig fields: elevation, inplane, ...
+
+    def __post_init__(self) -> None:
+        from cov2pose.data.synthetic.layout import SceneConfig
+
+        for key, minimum in (("n_train", 0), ("n_test", 0), ("width", 1), ("height", 1), ("occluders", 0)):
+            check_int(f"synth.{key}", getattr(self, key), minimum)
+        check_int("synth.workers", self.workers, 1)
+        objects = None if self.objects is None else check_strs("synth.objects", self.objects)
+        if not isinstance(self.scene, Mapping):
+            raise ValueError(f"synth.scene={self.scene!r}: expected a mapping of SceneConfig settings")
+        known = SceneConfig.__dataclass_fields__
+        for key in self.scene:
+            if key not in known:
+                raise ValueError(f"synth.scene: unknown key {key!r}{suggest(key, known)}")
+        SceneConfig(**self.scene)  # checks the values
+        normalise(self, objects=objects, scene=dict(self.scene))
+
+
+@dataclass(frozen=True)
+class DemoConfig(Section):
+    quick: tuple[str, ...] = ()  # overrides applied by `cov2pose demo --quick`
+
+    def __post_init__(self) -> None:
+        quick = tuple(self.quick) if isinstance(self.quick, (list, tuple)) else self.quick
+        if not isinstance(quick, tuple) or not all(isinstance(q, str) and "=" in q for q in quick):
+            raise ValueError(f"demo.quick={self.quick!r}: expected a list of KEY=VALUE overrides")
+        normalise(self, quick=quick)
+
+
+@dataclass(frozen=True)
+class Config(Section):
+    """A whole experiment; ``load_config`` reads one, ``to_dict`` writes it back."""
+
+    name: str = "cov2pose"
+    seed: int = 0
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelSection = field(default_factory=ModelSection)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    synth: SynthConfig = field(default_factory=SynthConfig)
+    demo: DemoConfig = field(default_factory=DemoConfig)
+
+    def __post_init__(self) -> None:
+        check_str("name", self.name)
+        check_int("seed", self.seed, 0)
+        if (
+            self.data.cache_features
+            and not self.model.freeze_backbone
+            and self.model.trainable_stages is None
+        ):
+            raise ValueError(
+                "data.cache_features=true needs model.freeze_backbone=true or model.trainable_stages: cached "
+                "features of a backbone that trains would go stale"
+            )
+
+
+# ---------------------------------------------------------------- files and overrides
 
 
 def config_names() -> list[str]:
@@ -108,12 +277,13 @@ def config_names() -> list[str]:
     return sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
 
 
-def resolve_config_path(path_or_name: str | Path) -> Path:
-    """A YAML path, or the name of a shipped config (``"lm"``, ``"configs/lm.yaml"``)."""
+def resolve_config_path(path_or_name: str | Path, folder: Path | None = None) -> Path:
+    """A YAML path (relative to ``folder`` if given), or the name of a shipped config (``"lm"``,
+    ``"configs/lm.yaml"``)."""
     path = Path(path_or_name)
-    if path.is_file():
-        return path
-    for candidate in (CONFIG_DIR / path.name, CONFIG_DIR / f"{path.name}.yaml"):
+    candidates = [path] if folder is None else [folder / path, folder / f"{path}.yaml"]
+    candidates += [CONFIG_DIR / path.name, CONFIG_DIR / f"{path.name}.yaml"]
+    for candidate in candidates:
         if candidate.is_file():
             return candidate
     raise FileNotFoundError(
@@ -122,45 +292,40 @@ def resolve_config_path(path_or_name: str | Path) -> Path:
     )
 
 
-def load_config(path_or_name: str | Path | None = None, overrides: Iterable[str] = ()) -> dict[str, Any]:
-    """The defaults, updated by the YAML file (if any), then by ``key.sub=value`` overrides; validated."""
-    cfg = copy.deepcopy(DEFAULTS)
-    if path_or_name is not None:
-        path = resolve_config_path(path_or_name)
-        try:
-            loaded = _coerce(yaml.safe_load(path.read_text()) or {})
-        except yaml.YAMLError as exc:
-            raise ValueError(f"config {path}: not valid YAML: {exc}") from exc
-        if not isinstance(loaded, Mapping):
-            raise ValueError(f"config {path}: expected a mapping of sections at the top level")
-        merge_config(cfg, loaded, source=str(path))
-    apply_overrides(cfg, overrides)
-    validate_config(cfg)
-    return cfg
+def read_config_file(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """A YAML config as a nested dict, its ``extends`` (and theirs) merged under it; keys are checked."""
+    try:
+        loaded = _coerce(yaml.safe_load(path.read_text()) or {})
+    except yaml.YAMLError as exc:
+        raise ValueError(f"config {path}: not valid YAML: {exc}") from exc
+    if not isinstance(loaded, Mapping):
+        raise ValueError(f"config {path}: expected a mapping of sections at the top level")
+    loaded = dict(loaded)
+    parent = loaded.pop("extends", None)
+    check_keys(Config, loaded, source=str(path))  # an unknown key is named with the file it is in
+    if parent is None:
+        return loaded
+    if not isinstance(parent, str):
+        raise ValueError(f"config {path}: extends={parent!r}: expected the name or path of one config")
+    parent_path = resolve_config_path(parent, folder=path.parent).resolve()
+    if parent_path in _seen or parent_path == path.resolve():
+        raise ValueError(f"config {path}: extends {parent!r} in a circle ({' -> '.join(map(str, _seen))})")
+    return merge(read_config_file(parent_path, (*_seen, path.resolve())), loaded)
 
 
-def merge_config(
-    base: dict[str, Any], update: Mapping[str, Any], source: str = "config", _prefix: str = ""
-) -> None:
-    """Recursively write ``update`` into ``base`` in place; a key that ``base`` lacks is an error."""
-    for key, value in update.items():
-        dotted = f"{_prefix}{key}"
-        if key not in base:
-            raise ValueError(f"{source}: unknown key {dotted!r}{_suggest(key, base)}")
-        if f"{_prefix}{key}" in FREE_FORM:
-            if not isinstance(value, Mapping):
-                raise ValueError(f"{source}: {dotted!r} must be a mapping, got {value!r}")
-            base[key] = dict(value)
-        elif isinstance(base[key], dict):
-            if not isinstance(value, Mapping):
-                raise ValueError(f"{source}: {dotted!r} must be a mapping, got {value!r}")
-            merge_config(base[key], value, source, _prefix=f"{dotted}.")
-        else:
-            base[key] = value
+def load_config(path_or_name: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
+    """The defaults, updated by the YAML file (if any), then by ``key.sub=value`` overrides; checked."""
+    data = {} if path_or_name is None else read_config_file(resolve_config_path(path_or_name))
+    return Config.from_dict(_with_overrides(data, overrides), source="config")
 
 
-def apply_overrides(cfg: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
-    """Apply ``section.key=value`` strings in place (values parsed as YAML) and return ``cfg``."""
+def apply_overrides(cfg: Config, overrides: Iterable[str]) -> Config:
+    """A new config: ``cfg`` with ``section.key=value`` strings applied (values parsed as YAML)."""
+    return Config.from_dict(_with_overrides(cfg.to_dict(), overrides), source="config")
+
+
+def _with_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    data = copy.deepcopy(data)
     for item in overrides:
         if "=" not in item:
             raise ValueError(f"override {item!r}: expected KEY=VALUE, e.g. trainer.max_epochs=3")
@@ -170,25 +335,11 @@ def apply_overrides(cfg: dict[str, Any], overrides: Iterable[str]) -> dict[str, 
         except yaml.YAMLError as exc:
             raise ValueError(f"override {item!r}: value is not valid YAML: {exc}") from exc
         keys = dotted.strip().split(".")
-        node = cfg
-        for depth, key in enumerate(keys):
-            free = ".".join(keys[:depth]) in FREE_FORM
-            if free and depth == len(keys) - 1:
-                node[key] = value
-                break
-            if not isinstance(node, dict) or key not in node:
-                where = ".".join(keys[:depth]) or "the top level"
-                options = node if isinstance(node, dict) else {}
-                raise ValueError(f"override {item!r}: unknown key {key!r} in {where}{_suggest(key, options)}")
-            if depth == len(keys) - 1:
-                if isinstance(node[key], dict) and dotted not in FREE_FORM:
-                    raise ValueError(
-                        f"override {item!r}: {dotted!r} is a section; set one of {sorted(node[key])}"
-                    )
-                node[key] = value
-            else:
-                node = node[key]
-    return cfg
+        problem = check_dotted_key(Config, keys)
+        if problem:
+            raise ValueError(f"override {item!r}: {problem}")
+        set_dotted(data, keys, value)
+    return data
 
 
 _SCIENTIFIC = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)[eE][+-]?\d+$")
@@ -205,96 +356,6 @@ def _coerce(value: Any) -> Any:
     return value
 
 
-def _suggest(key: str, options: Mapping[str, Any]) -> str:
-    close = difflib.get_close_matches(str(key), [str(k) for k in options], n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    return f"{hint} (valid: {', '.join(sorted(map(str, options)))})"
-
-
-def validate_config(cfg: Mapping[str, Any]) -> None:
-    """Cheap checks that catch bad settings before any data is read or a model is built."""
-    data, model, trainer = cfg["data"], cfg["model"], cfg["trainer"]
-    if data["kind"] not in DATASET_KINDS:
-        raise ValueError(f"data.kind={data['kind']!r}: expected one of {DATASET_KINDS}")
-    objects = data["objects"]
-    if isinstance(objects, int) and not isinstance(objects, bool):
-        objects = data["objects"] = [objects]
-    if not isinstance(objects, list) or not objects:
-        raise ValueError(
-            f"data.objects={objects!r}: expected a non-empty list of object ids (one model each)"
-        )
-    if not all(isinstance(o, int) and not isinstance(o, bool) and o >= 0 for o in objects):
-        raise ValueError(f"data.objects={objects!r}: object ids must be non-negative integers")
-    if len(set(objects)) != len(objects):
-        raise ValueError(f"data.objects={objects!r}: repeated object id")
-    if isinstance(data["train_splits"], str):
-        data["train_splits"] = [data["train_splits"]]
-    if not data["train_splits"]:
-        raise ValueError("data.train_splits is empty: name at least one split to train on (e.g. train_pbr)")
-    if not 0.0 < float(data["val_fraction"]) < 1.0:
-        raise ValueError(f"data.val_fraction={data['val_fraction']!r}: expected a fraction in (0, 1)")
-    size = model["input_size"]
-    if (
-        not isinstance(size, (list, tuple))
-        or len(size) != 2
-        or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in size)
-    ):
-        raise ValueError(f"model.input_size={size!r}: expected [height, width], two positive integers")
-    pool = model["pool_to"]
-    if pool is not None and (not isinstance(pool, (list, tuple)) or len(pool) != 2 or min(pool) <= 0):
-        raise ValueError(f"model.pool_to={pool!r}: expected null or [h, w] with positive integers")
-    if model["head_dtype"] not in ("float32", "float64"):
-        raise ValueError(f"model.head_dtype={model['head_dtype']!r}: expected 'float32' or 'float64'")
-    if not isinstance(model["backbone"], str) or not model["backbone"]:
-        raise ValueError(f"model.backbone={model['backbone']!r}: expected a backbone name")
-    stages = model["trainable_stages"]
-    if stages is not None and (not isinstance(stages, int) or isinstance(stages, bool) or stages < 0):
-        raise ValueError(f"model.trainable_stages={stages!r}: expected null or a non-negative integer")
-    if stages is not None and model["freeze_backbone"]:
-        raise ValueError(
-            "model.trainable_stages and model.freeze_backbone=true contradict each other; set one"
-        )
-    if data["cache_features"] and not model["freeze_backbone"] and stages is None:
-        raise ValueError(
-            "data.cache_features=true needs model.freeze_backbone=true or model.trainable_stages: cached "
-            "features of a backbone that trains would go stale"
-        )
-    for key in ("max_epochs", "batch_size", "devices", "num_nodes"):
-        value = trainer[key]
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            if not (key == "devices" and value in ("auto", -1)):
-                raise ValueError(f"trainer.{key}={value!r}: expected a positive integer")
-
-
-ENGINE_MODEL_KEYS = ("trainable_stages",)
-
-
-def network_config(model_cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """The ``model`` section without the engine's own keys: what ``cov2pose.models.build_model`` takes."""
-    return {k: copy.deepcopy(v) for k, v in model_cfg.items() if k not in ENGINE_MODEL_KEYS}
-
-
-def check_backbone_name(name: str) -> None:
-    """Raise ValueError naming ``name`` when neither cov2pose nor timm knows such a backbone."""
-    import timm
-
-    if name == "efficientnet_lite0" or timm.is_model(name):
-        return
-    close = difflib.get_close_matches(name, timm.list_models(), n=3)
-    hint = f"; close matches: {', '.join(close)}" if close else ""
-    raise ValueError(f"model.backbone={name!r}: unknown backbone (not a timm model name){hint}")
-
-
-def dump_config(cfg: Mapping[str, Any]) -> str:
+def dump_config(cfg: Config) -> str:
     """The config as YAML text, in section order."""
-    return yaml.safe_dump(_plain(cfg), sort_keys=False)
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, Path):
-        return str(value)
-    return value
+    return yaml.safe_dump(cfg.to_dict(), sort_keys=False)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,42 +23,36 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
 from cov2pose._files import atomic_path
+from cov2pose.engine.config import DataConfig
 from cov2pose.pose import TranslationNormalizer
 
 
-def build_dataset(
-    cfg: dict[str, Any], splits: str | Sequence[str], obj_id: int, transform=None, test: bool = False
-):
-    """The dataset of one object for ``splits`` as the config's ``data.kind`` reads it."""
-    data = cfg["data"]
-    root = data["root"]
-    if root is None:
+def build_dataset(data: DataConfig, splits: str | Sequence[str], obj_id: int, transform=None, test=False):
+    """The dataset of one object for ``splits`` as ``data.kind`` reads it (``test``: every instance)."""
+    if data.root is None:
         raise ValueError("data.root is not set: pass data.root=/path/to/dataset on the command line")
-    if not Path(root).is_dir():
-        raise FileNotFoundError(f"data.root={root}: no such directory")
-    kind = data["kind"]
-    if kind == "bop":
+    if not Path(data.root).is_dir():
+        raise FileNotFoundError(f"data.root={data.root}: no such directory")
+    if data.kind == "bop":
         from cov2pose.data.bop import BOPObjectDataset
 
         return BOPObjectDataset(
-            root,
+            data.root,
             splits,
             obj_id,
-            min_visib_fract=0.0 if test else float(data["min_visib_fract"]),
-            targets_only=bool(data["targets_only"]) and test,
+            min_visib_fract=0.0 if test else data.min_visib_fract,
+            targets_only=data.targets_only and test,
             transform=transform,
         )
     split = splits if isinstance(splits, str) else splits[0]
-    if kind == "cambridge":
+    if data.kind == "cambridge":
         from cov2pose.data.cambridge import CambridgeLandmarksDataset
 
-        scene_root = Path(root) / data["scene"] if data["scene"] else Path(root)
+        scene_root = Path(data.root) / data.scene if data.scene else Path(data.root)
         return CambridgeLandmarksDataset(scene_root, split=split, transform=transform)
-    if kind == "speedplus":
-        from cov2pose.data.speedplus import SpeedPlusDataset
+    from cov2pose.data.speedplus import SpeedPlusDataset
 
-        return SpeedPlusDataset(root, split=split, transform=transform)
-    raise ValueError(f"data.kind={kind!r}: expected bop, cambridge or speedplus")
+    return SpeedPlusDataset(data.root, split=split, transform=transform)
 
 
 def make_transform(backbone, input_size, train: bool, seed: int | None = None):
@@ -67,19 +61,6 @@ def make_transform(backbone, input_size, train: bool, seed: int | None = None):
 
     augmentation = PhotometricAugmentation(seed=seed) if train else None
     return PoseTransform(tuple(input_size), augmentation, mean=backbone.mean, std=backbone.std)
-
-
-def dataset_poses(dataset) -> tuple[np.ndarray, np.ndarray]:
-    """Ground-truth rotations (M, 3, 3) and translations (M, 3) of a dataset (no image read if it can)."""
-    if hasattr(dataset, "poses"):
-        R, t = dataset.poses()
-        return np.asarray(R, dtype=np.float64), np.asarray(t, dtype=np.float64)
-    transform, dataset.transform = dataset.transform, None
-    try:
-        samples = [dataset[i] for i in range(len(dataset))]
-    finally:
-        dataset.transform = transform
-    return np.stack([s["R"] for s in samples]), np.stack([s["t"] for s in samples])
 
 
 def first_sample_info(dataset) -> dict[str, Any]:
@@ -172,80 +153,77 @@ class PoseDataModule(pl.LightningDataModule):
     """Train / validation loaders for one object, and the translation normaliser of its training split.
 
     Args:
-        cfg: the experiment config.
+        data: the config's data section.
         obj_id: the object (ignored for camera-pose datasets).
         backbone: the network's backbone: its input normalisation, and its features with
             ``data.cache_features``.
-        cache_dir: where the feature cache goes (the run directory).
+        input_size, batch_size, seed: the network's input (H, W), the loaders' batch size, the split's seed.
+        cache_dir, cache_key: where the feature cache goes (the run directory) and what identifies the
+            features besides the data (backbone, weights, input size, trainable stages).
+        split: a :class:`~cov2pose.engine.backbone_split.BackboneSplit` whose frozen prefix makes the cache.
     """
 
     def __init__(
         self,
-        cfg: dict[str, Any],
+        data: DataConfig,
         obj_id: int,
         backbone: torch.nn.Module,
+        *,
+        input_size: Sequence[int],
+        batch_size: int,
+        seed: int = 0,
+        progress: bool = True,
         cache_dir: str | Path | None = None,
+        cache_key: Mapping[str, Any] | None = None,
         split=None,
     ):
         super().__init__()
+        self.data, self.obj_id, self.seed = data, int(obj_id), seed
+        self.batch_size, self.progress = batch_size, progress
+        self.backbone, self.split = backbone, split
+        self.cache_dir = None if cache_dir is None else Path(cache_dir)
+        self.cache_key = dict(cache_key or {})
+        train_tf = make_transform(backbone, input_size, train=data.augment, seed=seed)
+        self.train_base = build_dataset(data, data.train_splits, obj_id, _DropKeys(train_tf))
+        eval_tf = make_transform(backbone, input_size, train=False)
+        self.eval_base = build_dataset(data, data.train_splits, obj_id, _DropKeys(eval_tf))
+        self.train_idx, self.val_idx = self._split_indices()
+        self.R_all, self.t_all = self.train_base.poses()
+        self.normalizer = TranslationNormalizer().fit(self.t_all[self.train_idx], on_zero_range="unit")
+        self.info = first_sample_info(self.train_base)
+        if data.kind == "bop":
+            check_intrinsics(self.info["K"], f"{self.info['image_path']} (scene_camera.json of {data.root})")
+        self._cached: dict[str, Dataset] = {}
+
+    def _split_indices(self) -> tuple[list[int], list[int]]:
+        """The seeded 90/10 train/validation split (train capped at ``data.max_train_images``)."""
         from cov2pose.data.bop import train_val_indices
 
-        self.cfg, self.obj_id = cfg, int(obj_id)
-        data, model = cfg["data"], cfg["model"]
-        size = tuple(model["input_size"])
-        splits = list(data["train_splits"])
-        seed = int(cfg["seed"])
-        train_tf = make_transform(backbone, size, train=bool(data["augment"]), seed=seed)
-        self.train_base = build_dataset(cfg, splits, obj_id, _DropKeys(train_tf))
-        self.eval_base = build_dataset(
-            cfg, splits, obj_id, _DropKeys(make_transform(backbone, size, train=False))
-        )
         if len(self.train_base) < 2:
             raise ValueError(
-                f"{data['root']}: object {obj_id} has {len(self.train_base)} training instance(s) in "
-                f"{splits}; "
-                "a train/validation split needs at least 2"
+                f"{self.data.root}: object {self.obj_id} has {len(self.train_base)} training instance(s) in "
+                f"{list(self.data.train_splits)}; a train/validation split needs at least 2"
             )
-        train_idx, val_idx = train_val_indices(len(self.train_base), float(data["val_fraction"]), seed)
-        if data["max_train_images"] is not None:
-            train_idx = train_idx[: int(data["max_train_images"])]
-        self.train_idx, self.val_idx = train_idx.tolist(), val_idx.tolist()
-        R, t = dataset_poses(self.train_base)
-        self.R_all, self.t_all = R, t
-        self.normalizer = TranslationNormalizer().fit(t[self.train_idx], on_zero_range="unit")
-        self.info = first_sample_info(self.train_base)
-        if data["kind"] == "bop":
-            check_intrinsics(
-                self.info["K"], f"{self.info['image_path']} (scene_camera.json of {data['root']})"
-            )
-        self.backbone = backbone
-        self.split = split
-        self.cache_dir = None if cache_dir is None else Path(cache_dir)
-        self._cached: dict[str, Dataset] = {}
+        train_idx, val_idx = train_val_indices(len(self.train_base), self.data.val_fraction, self.seed)
+        if self.data.max_train_images is not None:
+            train_idx = train_idx[: self.data.max_train_images]
+        return train_idx.tolist(), val_idx.tolist()
 
     # ------------------------------------------------------------------ cache
     def _cache_path(self) -> Path:
-        model = self.cfg["model"]
-        key = json.dumps(
-            {
-                "backbone": model["backbone"],
-                "pretrained": str(model["pretrained"]),
-                "weights": model["weights"],
-                "input_size": model["input_size"],
-                "root": str(Path(self.cfg["data"]["root"]).resolve()),
-                "splits": self.cfg["data"]["train_splits"],
-                "obj": self.obj_id,
-                "n": len(self.eval_base),
-                "trainable_stages": model["trainable_stages"],
-            },
-            sort_keys=True,
-        )
-        digest = hashlib.sha1(key.encode()).hexdigest()[:12]
+        key = {
+            **self.cache_key,
+            "root": str(Path(self.data.root).resolve()),
+            "splits": list(self.data.train_splits),
+            "obj": self.obj_id,
+            "n": len(self.eval_base),
+        }
+        digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
         assert self.cache_dir is not None
         return self.cache_dir / f"features_obj{self.obj_id:06d}_{digest}.safetensors"
 
     def prepare_data(self) -> None:
-        if not self.cfg["data"]["cache_features"]:
+        if not self.data.cache_features:
             return
         path = self._cache_path()
         if path.is_file():
@@ -253,17 +231,12 @@ class PoseDataModule(pl.LightningDataModule):
         from safetensors.torch import save_file
 
         extractor = self.split.prefix if self.split is not None else self.backbone
-        features = compute_features(
-            extractor,
-            self.eval_base,
-            int(self.cfg["trainer"]["batch_size"]),
-            progress=bool(self.cfg["trainer"]["progress_bar"]),
-        )
+        features = compute_features(extractor, self.eval_base, self.batch_size, progress=self.progress)
         with atomic_path(path) as tmp:
             save_file({"features": features}, str(tmp))
 
     def setup(self, stage: str | None = None) -> None:
-        if not self.cfg["data"]["cache_features"] or self._cached:
+        if not self.data.cache_features or self._cached:
             return
         from safetensors.torch import load_file
 
@@ -275,21 +248,20 @@ class PoseDataModule(pl.LightningDataModule):
     def _loader(self, part: str, shuffle: bool) -> DataLoader:
         from cov2pose.data.transforms import collate_samples
 
-        data, trainer = self.cfg["data"], self.cfg["trainer"]
         if self._cached:
             dataset, collate = self._cached[part], _collate_cached
         else:
             base = self.train_base if part == "train" else self.eval_base
             dataset = Subset(base, self.train_idx if part == "train" else self.val_idx)
             collate = collate_samples
-        workers = int(data["num_workers"])
+        workers = self.data.num_workers
         distributed = self.trainer is not None and self.trainer.world_size > 1
         sampler = None
         if shuffle and not distributed:  # under DDP Lightning installs its (epoch-seeded) DistributedSampler
-            sampler, shuffle = EpochShuffleSampler(len(dataset), int(self.cfg["seed"])), False
+            sampler, shuffle = EpochShuffleSampler(len(dataset), self.seed), False
         return DataLoader(
             dataset,
-            batch_size=int(trainer["batch_size"]),
+            batch_size=self.batch_size,
             shuffle=shuffle,
             sampler=sampler,
             num_workers=workers,

@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from cov2pose.engine.config import Config
+
 MARKER = ".cov2pose-demo"
 
 
@@ -41,32 +43,31 @@ def _prepare_out_dir(out: Path) -> None:
         (out / name).unlink(missing_ok=True)
 
 
-def _synthesise(cfg: dict[str, Any], data_dir: Path, progress: bool) -> bool:
+def _synthesise(cfg: Config, data_dir: Path, progress: bool) -> bool:
     """Render the dataset unless ``data_dir`` holds one made with the same settings; True if rendered."""
-    from cov2pose.data.synthetic import generate_dataset
+    from cov2pose.data.synthetic import SynthSpec, generate_dataset
 
-    synth = cfg["synth"]
-    settings = {**synth, "seed": cfg["seed"]}
+    settings = {**cfg.synth.to_dict(), "seed": cfg.seed}
     stamp = data_dir / "demo_synth.json"
-    if stamp.is_file() and json.loads(stamp.read_text()) == json.loads(json.dumps(settings)):
+    if stamp.is_file() and json.loads(stamp.read_text()) == settings:
         return False
-    generate_dataset(
-        data_dir,
-        objects=synth["objects"],
-        n_train=int(synth["n_train"]),
-        n_test=int(synth["n_test"]),
-        seed=int(cfg["seed"]),
-        width=int(synth["width"]),
-        height=int(synth["height"]),
-        occluders=int(synth["occluders"]),
-        workers=int(synth["workers"]),
-        overwrite=True,
-        progress=progress,
-        scene=dict(synth["scene"]) or None,
-        write_depth=False,
-    )
+    spec_fields = {k: v for k, v in settings.items() if k != "workers"}  # the synth section, as the spec
+    spec = SynthSpec(**spec_fields, write_depth=False)
+    generate_dataset(data_dir, spec, workers=cfg.synth.workers, overwrite=True, progress=progress)
     stamp.write_text(json.dumps(settings, indent=2) + "\n")
     return True
+
+
+def demo_config(
+    out: Path, quick_overrides: Sequence[str], overrides: Sequence[str], progress: bool
+) -> Config:
+    """configs/demo.yaml with ``quick_overrides``, ``overrides``, and the folders under ``out``."""
+    from cov2pose.engine.config import load_config
+
+    folders = [f"data.root={out / 'data'}", f"trainer.out_dir={out / 'run'}"]
+    return load_config(
+        "demo", [*quick_overrides, *overrides, *folders, f"trainer.progress_bar={str(progress).lower()}"]
+    )
 
 
 def run_demo(
@@ -77,25 +78,12 @@ def run_demo(
 ) -> dict[str, Any]:
     """Run the demo; returns the metrics written to ``out/metrics.json``."""
     from cov2pose.engine.config import load_config
-    from cov2pose.engine.evaluation import evaluate, render_report
-    from cov2pose.engine.training import train
+    from cov2pose.engine.evaluation import evaluate
+    from cov2pose.engine.training import TrainingFailed, train
 
     out = Path(out).resolve()
-    base = load_config("demo")
-    quick_overrides = list(base["demo"]["quick"]) if quick else []
-    cfg = load_config(
-        "demo",
-        [
-            *quick_overrides,
-            *overrides,
-            f"data.root={out / 'data'}",
-            f"trainer.out_dir={out / 'run'}",
-            f"trainer.progress_bar={str(progress).lower()}",
-        ],
-    )
-    from cov2pose.engine.config import check_backbone_name
-
-    check_backbone_name(cfg["model"]["backbone"])
+    quick_overrides = list(load_config("demo").demo.quick) if quick else []
+    cfg = demo_config(out, quick_overrides, overrides, progress)  # a bad override fails before any write
     _prepare_out_dir(out)
     timing: dict[str, float] = {}
 
@@ -108,10 +96,10 @@ def run_demo(
     timing["train"] = time.perf_counter() - tic
     failed = [r for r in results if r.status != "finished"]
     if failed:
-        raise RuntimeError(failed[0].message)
+        raise TrainingFailed(failed[0].message)
 
     tic = time.perf_counter()
-    metrics = evaluate(out / "run", out / "data", out, split=cfg["data"]["test_split"], progress=progress)
+    metrics = evaluate(out / "run", out / "data", out, split=cfg.data.test_split, progress=progress)
     timing["evaluate"] = time.perf_counter() - tic
     timing["total"] = sum(timing.values())
 
@@ -122,15 +110,22 @@ def run_demo(
     metrics["demo"] = {"quick": quick, "config": "demo.yaml", "overrides": quick_overrides + list(overrides)}
     metrics["timing_s"] = {k: round(v, 1) for k, v in timing.items()}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    (out / "report.md").write_text(_demo_report(cfg, metrics, quick_overrides if quick else None, timing))
+    return metrics
+
+
+def _demo_report(
+    cfg: Config, metrics: dict[str, Any], quick_overrides: list[str] | None, timing: dict
+) -> str:
+    from cov2pose.engine.evaluation import render_report
+
+    synth, model = cfg.synth, cfg.model
     report = render_report(metrics)
     report += "\n## Demo run\n\n" + "\n".join(f"- {k}: {v:.1f} s" for k, v in timing.items()) + "\n"
     report += (
         "\nSettings: `configs/demo.yaml`"
-        f"{' with --quick overrides ' + str(quick_overrides) if quick else ''}; "
-        f"{cfg['synth']['n_train']} training / {cfg['synth']['n_test']} test images of "
-        f"{cfg['synth']['width']}x{cfg['synth']['height']}, backbone {cfg['model']['backbone']} at "
-        f"{cfg['model']['input_size'][1]}x{cfg['model']['input_size'][0]}, "
-        f"{cfg['trainer']['max_epochs']} epochs.\n"
+        f"{'' if quick_overrides is None else ' with --quick overrides ' + str(quick_overrides)}; "
+        f"{synth.n_train} training / {synth.n_test} test images of {synth.width}x{synth.height}, backbone "
+        f"{model.backbone} at {model.input_size[1]}x{model.input_size[0]}, {cfg.trainer.max_epochs} epochs.\n"
     )
-    (out / "report.md").write_text(report)
-    return metrics
+    return report

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -20,8 +21,47 @@ import numpy as np
 import torch
 
 from cov2pose.engine.checkpoint import BEST_NAME, read_metadata, resolve_checkpoint
+from cov2pose.engine.config import Config
 
 ADD_S_KEY = "add(-s)"
+
+
+@dataclass
+class CheckpointOnData:
+    """One checkpoint to evaluate, its metadata and config, and the dataset split it is evaluated on."""
+
+    path: Path
+    meta: dict[str, Any]
+    config: Config
+    dataset: Any
+
+    @property
+    def obj_id(self) -> int:
+        return int(self.meta["obj_id"])
+
+
+@dataclass(frozen=True)
+class EvaluationOptions:
+    data_root: Path
+    vis_dir: Path
+    batch_size: int = 8
+    num_vis: int = 6
+    device: str = "cpu"
+    progress: bool = True
+
+
+@dataclass
+class Predictions:
+    """Predicted and ground-truth poses (N, 3, 3), (N, 3) of a split, per sample its (scene_id, im_id) and
+    seconds, and the (image, K) of the samples picked for pictures."""
+
+    keys: list[tuple[int, int]] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+    R_pred: Any = None
+    t_pred: Any = None
+    R_gt: Any = None
+    t_gt: Any = None
+    pictures: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
 def find_checkpoints(path: str | Path) -> list[Path]:
@@ -34,21 +74,54 @@ def find_checkpoints(path: str | Path) -> list[Path]:
     return [resolve_checkpoint(path)]
 
 
-def _dataset_for(meta: dict[str, Any], data_root: str | Path, split: str, transform):
+def _open_on(path: Path, data_root: Path, split: str) -> CheckpointOnData:
+    """The checkpoint at ``path`` with the split of ``data_root`` it is evaluated on (no transform yet)."""
     from cov2pose.engine.datamodule import build_dataset
 
-    cfg = json.loads(json.dumps(meta["config"]))  # a private copy
-    cfg["data"]["root"] = str(data_root)
+    meta = read_metadata(path)
+    config = Config.from_dict(meta["config"], source=f"{path}: config")
+    data = config.data.replace(root=str(data_root))
     obj_id = int(meta["obj_id"])
     try:
-        return build_dataset(cfg, split, obj_id, transform, test=True)
+        dataset = build_dataset(data, split, obj_id, None, test=True)
     except ValueError as exc:
-        if cfg["data"]["kind"] == "bop" and "no usable annotated instance" in str(exc):
+        if data.kind == "bop" and "no usable annotated instance" in str(exc):
             raise ValueError(
                 f"{data_root}: split {split!r} has no instance of object {obj_id}, the object the checkpoint "
                 f"was made for ({exc})"
             ) from exc
         raise
+    return CheckpointOnData(path, meta, config, dataset)
+
+
+def _check_fits(target: CheckpointOnData, data_root: Path) -> None:
+    """A BOP split must hold the checkpoint's object, with valid K and the image size it was trained on."""
+    from cov2pose.data.bop import check_same_object
+    from cov2pose.engine.datamodule import check_intrinsics, first_sample_info
+
+    info = first_sample_info(target.dataset)
+    if target.config.data.kind != "bop":
+        return
+    meta = target.meta
+    check_same_object(data_root, target.obj_id, (meta.get("model_info") or {}).get("diameter"), target.path)
+    check_intrinsics(info["K"], f"{info['image_path']} (scene_camera.json of {data_root})")
+    if meta.get("image_size") and list(info["orig_size"]) != list(meta["image_size"]):
+        raise ValueError(
+            f"{info['image_path']}: images are {info['orig_size'][1]}x{info['orig_size'][0]} (WxH) but "
+            f"{target.path} was trained on {meta['image_size'][1]}x{meta['image_size'][0]} images"
+        )
+
+
+def open_checkpoints(checkpoint: str | Path, data_root: Path, split: str) -> list[CheckpointOnData]:
+    """Every checkpoint at ``checkpoint`` opened on its dataset, checked before the first forward pass: a bad
+    object or split fails at once."""
+    targets = [_open_on(path, data_root, split) for path in find_checkpoints(checkpoint)]
+    kinds = {t.config.data.kind for t in targets}
+    if len(kinds) != 1:
+        raise ValueError(f"{checkpoint}: checkpoints of different dataset kinds {sorted(kinds)}")
+    for target in targets:
+        _check_fits(target, data_root)
+    return targets
 
 
 def evaluate(
@@ -63,66 +136,33 @@ def evaluate(
 ) -> dict[str, Any]:
     """Evaluate every checkpoint found at ``checkpoint`` on ``data_root``/``split``; returns metrics.json."""
     from cov2pose.data.results import write_results_csv
-    from cov2pose.engine.datamodule import check_intrinsics, first_sample_info
 
     data_root = Path(data_root)
     if not data_root.is_dir():
         raise FileNotFoundError(f"--data {data_root}: no such directory")
-    checkpoints = find_checkpoints(checkpoint)
-    metas = [read_metadata(p) for p in checkpoints]
-    kinds = {m["config"]["data"]["kind"] for m in metas}
-    if len(kinds) != 1:
-        raise ValueError(f"{checkpoint}: checkpoints of different dataset kinds {sorted(kinds)}")
-    kind = kinds.pop()
-    # open every dataset before the first forward pass: a bad object or split fails at once
-    datasets = []
-    for path, meta in zip(checkpoints, metas, strict=True):
-        dataset = _dataset_for(meta, data_root, split, None)
-        info = first_sample_info(dataset)
-        if kind == "bop":
-            from cov2pose.data.bop import check_same_object
-
-            check_same_object(
-                data_root, int(meta["obj_id"]), (meta.get("model_info") or {}).get("diameter"), path
-            )
-            check_intrinsics(info["K"], f"{info['image_path']} (scene_camera.json of {data_root})")
-            if meta.get("image_size") and list(info["orig_size"]) != list(meta["image_size"]):
-                raise ValueError(
-                    f"{info['image_path']}: images are {info['orig_size'][1]}x{info['orig_size'][0]} "
-                    "(WxH) but "
-                    f"{path} was trained on {meta['image_size'][1]}x{meta['image_size'][0]} images"
-                )
-        datasets.append(dataset)
-
+    targets = open_checkpoints(checkpoint, data_root, split)
     out_dir = Path(out_dir)
-    (out_dir / "vis").mkdir(parents=True, exist_ok=True)
-    rows: list[dict[str, Any]] = []
-    per_object: dict[int, dict[str, Any]] = {}
-    relative_errors: dict[str, np.ndarray] = {}
-    dataset_name = metas[0].get("dataset") or metas[0]["config"]["data"]["name"]
-    for path, meta, dataset in zip(checkpoints, metas, datasets, strict=True):
-        result = _evaluate_object(
-            path, meta, dataset, data_root, out_dir / "vis", batch_size, num_vis, device, progress
-        )
-        rows.extend(result["rows"])
-        per_object[int(meta["obj_id"])] = result["scores"]
-        if "relative_errors" in result:
-            relative_errors[f"obj {int(meta['obj_id'])}"] = result["relative_errors"]
-    write_results_csv(out_dir / "results.csv", rows)
+    options = EvaluationOptions(data_root, out_dir / "vis", batch_size, num_vis, device, progress)
+    options.vis_dir.mkdir(parents=True, exist_ok=True)
+    results = {t.obj_id: _evaluate_object(t, options) for t in targets}
+    write_results_csv(out_dir / "results.csv", [row for r in results.values() for row in r["rows"]])
     metrics = {
-        "dataset": dataset_name,
-        "kind": kind,
+        "dataset": targets[0].meta.get("dataset") or targets[0].config.data.name,
+        "kind": targets[0].config.data.kind,
         "split": split,
         "data_root": str(data_root),
-        "checkpoints": {str(int(m["obj_id"])): str(p) for p, m in zip(checkpoints, metas, strict=True)},
-        "mean": _mean_scores(per_object),
-        "per_object": {str(k): v for k, v in sorted(per_object.items())},
+        "checkpoints": {str(t.obj_id): str(t.path) for t in targets},
+        "mean": _mean_scores({obj: r["scores"] for obj, r in results.items()}),
+        "per_object": {str(obj): r["scores"] for obj, r in sorted(results.items())},
     }
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    relative_errors = {
+        f"obj {obj}": r["relative_errors"] for obj, r in results.items() if "relative_errors" in r
+    }
     if relative_errors:
         from cov2pose.viz import plot_accuracy_curves
 
-        plot_accuracy_curves(relative_errors, out_dir / "vis" / "accuracy_curves.png")
+        plot_accuracy_curves(relative_errors, options.vis_dir / "accuracy_curves.png")
     (out_dir / "report.md").write_text(render_report(metrics))
     return metrics
 
@@ -138,67 +178,64 @@ def _mean_scores(per_object: dict[int, dict[str, Any]]) -> dict[str, float]:
     return {k: float(np.mean([float(s[k]) for s in per_object.values()])) for k in keys}
 
 
+def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> dict[str, Any]:
+    """Predict the split with one checkpoint: {"rows": results-CSV rows, "scores", ["relative_errors"]}."""
+    from cov2pose.engine.checkpoint import load_pose_model
+    from cov2pose.pose import TranslationNormalizer
+
+    model, _ = load_pose_model(target.path, map_location=options.device)
+    normalizer = TranslationNormalizer.from_dict(target.meta["normalizer"])
+    predictions = _predict_split(model, normalizer, target, options)
+    rows = [
+        {"scene_id": s, "im_id": i, "obj_id": target.obj_id, "score": 1.0, "R": R, "t": t, "time": seconds}
+        for (s, i), R, t, seconds in zip(
+            predictions.keys, predictions.R_pred, predictions.t_pred, predictions.times, strict=True
+        )
+    ]
+    result: dict[str, Any] = {"rows": rows}
+    kind = target.config.data.kind
+    if kind == "bop":
+        scores, result["relative_errors"] = _bop_scores(target, options.data_root, predictions)
+    else:
+        scores = _camera_scores(kind, predictions)
+    scores["count"] = len(rows)
+    result["scores"] = scores
+    _save_pictures(target, predictions, options.vis_dir)
+    return result
+
+
 @torch.no_grad()
-def _evaluate_object(path, meta, dataset, data_root, vis_dir, batch_size, num_vis, device, progress):
+def _predict_split(model, normalizer, target: CheckpointOnData, options: EvaluationOptions) -> Predictions:
+    """Run the network over the split: poses in the dataset's unit, seconds per image, picture samples."""
     from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
 
     from cov2pose.data.transforms import collate_samples
-    from cov2pose.engine.checkpoint import load_pose_model
     from cov2pose.engine.datamodule import make_transform
-    from cov2pose.pose import TranslationNormalizer
 
-    model, _ = load_pose_model(path, map_location=device)
-    normalizer = TranslationNormalizer.from_dict(meta["normalizer"])
-    obj_id = int(meta["obj_id"])
-    transform = make_transform(model.backbone, meta["input_size"], train=False)
-    dataset.transform = _KeepOriginal(transform)
-    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate_samples)
-    R_pred, t_pred, R_gt, t_gt, keys, times = [], [], [], [], [], []
-    vis_at = set(
-        np.linspace(0, len(dataset) - 1, num=min(num_vis, len(dataset))).round().astype(int).tolist()
-    )
-    vis_images: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    index = 0
-    for batch in tqdm(loader, desc=f"evaluate obj {obj_id}", unit="batch", disable=not progress, leave=False):
+    dataset = target.dataset
+    dataset.transform = _KeepOriginal(make_transform(model.backbone, target.meta["input_size"], train=False))
+    loader = DataLoader(dataset, batch_size=options.batch_size, shuffle=False, collate_fn=collate_samples)
+    count = min(options.num_vis, len(dataset))
+    picture_at = set(np.linspace(0, len(dataset) - 1, num=count).round().astype(int).tolist())
+    found, out = Predictions(), {"R_pred": [], "t_pred": [], "R_gt": [], "t_gt": []}
+    desc = f"evaluate obj {target.obj_id}"
+    for batch in tqdm(loader, desc=desc, unit="batch", disable=not options.progress, leave=False):
         tic = time.perf_counter()
-        out = model(batch["image"].to(device))
+        pose = model(batch["image"].to(options.device))
         elapsed = (time.perf_counter() - tic) / len(batch["R"])
-        R_pred.append(out["R"].double().cpu().numpy())
-        t_pred.append(normalizer.denormalize(out["t"].double().cpu().numpy()))
-        R_gt.append(batch["R"].double().numpy())
-        t_gt.append(batch["t"].double().numpy())
+        out["R_pred"].append(pose["R"].double().cpu().numpy())
+        out["t_pred"].append(normalizer.denormalize(pose["t"].double().cpu().numpy()))
+        out["R_gt"].append(batch["R"].double().numpy())
+        out["t_gt"].append(batch["t"].double().numpy())
         for i in range(len(batch["R"])):
-            keys.append((int(batch["scene_id"][i]), int(batch["im_id"][i])))
-            times.append(elapsed)
-            if index in vis_at:
-                vis_images[index] = (batch["original"][i], batch["K"][i].double().numpy())
-            index += 1
-    R_pred, t_pred = np.concatenate(R_pred), np.concatenate(t_pred)
-    R_gt, t_gt = np.concatenate(R_gt), np.concatenate(t_gt)
-    rows = [
-        {
-            "scene_id": s,
-            "im_id": i,
-            "obj_id": obj_id,
-            "score": 1.0,
-            "R": R_pred[n],
-            "t": t_pred[n],
-            "time": times[n],
-        }
-        for n, (s, i) in enumerate(keys)
-    ]
-    result: dict[str, Any] = {"rows": rows}
-    kind = meta["config"]["data"]["kind"]
-    if kind == "bop":
-        scores, relative = _bop_scores(meta, data_root, R_pred, t_pred, R_gt, t_gt)
-        result["relative_errors"] = relative
-    else:
-        scores = _camera_scores(kind, R_pred, t_pred, R_gt, t_gt)
-    scores["count"] = len(rows)
-    result["scores"] = scores
-    _save_vis(meta, data_root, vis_dir, vis_images, keys, R_pred, t_pred, R_gt, t_gt, scores)
-    return result
+            if len(found.keys) in picture_at:
+                found.pictures[len(found.keys)] = (batch["original"][i], batch["K"][i].double().numpy())
+            found.keys.append((int(batch["scene_id"][i]), int(batch["im_id"][i])))
+            found.times.append(elapsed)
+    for name, chunks in out.items():
+        setattr(found, name, np.concatenate(chunks))
+    return found
 
 
 class _KeepOriginal:
@@ -215,19 +252,21 @@ class _KeepOriginal:
         return out
 
 
-def _bop_scores(meta, data_root, R_pred, t_pred, R_gt, t_gt) -> tuple[dict[str, Any], np.ndarray]:
+def _bop_scores(
+    target: CheckpointOnData, data_root: Path, found: Predictions
+) -> tuple[dict[str, Any], np.ndarray]:
+    """ADD(-S), AUCs and error statistics of one object, and its ADD(-S) errors relative to the diameter."""
     from cov2pose.data.bop import load_model_points
     from cov2pose.metrics import add_batch, adi_batch, object_scores, rotation_error_deg, translation_error
 
-    obj_id = int(meta["obj_id"])
-    info = meta.get("model_info") or {}
-    points = np.asarray(load_model_points(data_root, obj_id), dtype=np.float64)
+    info = target.meta.get("model_info") or {}
+    points = np.asarray(load_model_points(data_root, target.obj_id), dtype=np.float64)
     diameter, symmetric = float(info["diameter"]), bool(info.get("symmetric", False))
-    add_err = add_batch(R_pred, t_pred, R_gt, t_gt, points)
-    adi_err = adi_batch(R_pred, t_pred, R_gt, t_gt, points)
+    poses = (found.R_pred, found.t_pred, found.R_gt, found.t_gt)
+    add_err, adi_err = add_batch(*poses, points), adi_batch(*poses, points)
     paper = object_scores(add_err, adi_err, diameter, symmetric)
-    rot = np.asarray(rotation_error_deg(R_pred, R_gt))
-    trans = np.asarray(translation_error(t_pred, t_gt))
+    rot = np.asarray(rotation_error_deg(found.R_pred, found.R_gt))
+    trans = np.asarray(translation_error(found.t_pred, found.t_gt))
     add_s = adi_err if symmetric else add_err
     scores = {
         ADD_S_KEY: float(paper["ADD(-S)"]),
@@ -239,16 +278,18 @@ def _bop_scores(meta, data_root, R_pred, t_pred, R_gt, t_gt) -> tuple[dict[str, 
         "rotation_error_deg_median": float(np.median(rot)),
         "translation_error_mm_mean": float(trans.mean()),
         "translation_error_mm_median": float(np.median(trans)),
-        "depth_error_mm_mean": float(np.abs(t_pred[:, 2] - t_gt[:, 2]).mean()),
+        "depth_error_mm_mean": float(np.abs(found.t_pred[:, 2] - found.t_gt[:, 2]).mean()),
         "symmetric": symmetric,
         "diameter_mm": diameter,
     }
     return scores, add_s / diameter
 
 
-def _camera_scores(kind, R_pred, t_pred, R_gt, t_gt) -> dict[str, Any]:
+def _camera_scores(kind: str, found: Predictions) -> dict[str, Any]:
+    """Median rotation error, and PoseNet's (Cambridge) or the SPEED+ scores."""
     from cov2pose.metrics import camera_pose_errors, matrix_to_quaternion, rotation_error_deg, speedplus_score
 
+    R_pred, t_pred, R_gt, t_gt = found.R_pred, found.t_pred, found.R_gt, found.t_gt
     q_pred, q_gt = matrix_to_quaternion(R_pred), matrix_to_quaternion(R_gt)
     rot = np.asarray(rotation_error_deg(R_pred, R_gt))
     scores: dict[str, Any] = {"rotation_error_deg_median": float(np.median(rot))}
@@ -263,27 +304,20 @@ def _camera_scores(kind, R_pred, t_pred, R_gt, t_gt) -> dict[str, Any]:
     return scores
 
 
-def _save_vis(meta, data_root, vis_dir, vis_images, keys, R_pred, t_pred, R_gt, t_gt, scores) -> None:
+def _save_pictures(target: CheckpointOnData, found: Predictions, vis_dir: Path) -> None:
+    """The picked samples with predicted (blue) and ground-truth (green) 3D boxes (BOP objects only)."""
     from cov2pose.viz import box_corners_from_models_info, save_pose_visualisation
 
-    box = (meta.get("model_info") or {}).get("box")
+    box = (target.meta.get("model_info") or {}).get("box")
     if not box:
         return
     corners = box_corners_from_models_info(box)
-    obj_id = int(meta["obj_id"])
-    for n, (image, K) in vis_images.items():
-        scene_id, im_id = keys[n]
-        name = f"obj{obj_id:06d}_scene{scene_id:06d}_im{im_id:06d}.png"
+    for n, (image, K) in found.pictures.items():
+        scene_id, im_id = found.keys[n]
+        name = f"obj{target.obj_id:06d}_scene{scene_id:06d}_im{im_id:06d}.png"
+        pred, gt = (found.R_pred[n], found.t_pred[n]), (found.R_gt[n], found.t_gt[n])
         save_pose_visualisation(
-            Path(vis_dir) / name,
-            np.asarray(image),
-            K,
-            corners,
-            R_pred[n],
-            t_pred[n],
-            R_gt[n],
-            t_gt[n],
-            label=f"obj {obj_id}",
+            vis_dir / name, np.asarray(image), K, corners, *pred, *gt, label=f"obj {target.obj_id}"
         )
 
 

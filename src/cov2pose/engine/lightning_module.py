@@ -1,9 +1,10 @@
-"""The LightningModule that trains one Cov2Pose network for one object.
+"""The LightningModule that trains one Cov2Pose network for one object: step logic and optimizers only.
 
 Batches are dicts (see :mod:`cov2pose.engine.datamodule`): ``image`` (B, 3, H, W) or, with cached backbone
 features, ``features``; ``R`` (B, 3, 3); ``t`` (B, 3) in the dataset's unit (mm for BOP). The network
 predicts a normalised translation; the module normalises the targets with the normaliser fitted on the
-training split and de-normalises predictions for the metrics.
+training split and de-normalises predictions for the metrics. Checkpoint files, learning-rate logging and
+fault handling are callbacks (:mod:`cov2pose.engine.training`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 import lightning.pytorch as pl
 import torch
 
+from cov2pose.engine.config import OptimConfig
 from cov2pose.pose import TranslationNormalizer, add_distances, geodesic_distance
 
 
@@ -38,20 +40,22 @@ class PoseLitModule(pl.LightningModule):
     """Training, validation (loss parts, ADD(-S), rotation / translation errors) and optimizers.
 
     Args:
-        model: a Cov2Pose network (``forward(images)`` and ``forward_head(features)`` -> head dict,
-            ``head.compute_loss``, ``head.reeig_layers``).
-        cfg: the full experiment config (``optim`` and ``loss`` are read here).
+        model: a Cov2Pose network (``forward(images)``, ``head(features)`` -> head dict,
+            ``head.compute_loss``, ``reeig_layers``).
+        optim: the config's optim section.
         normalizer: fitted :class:`TranslationNormalizer` of the training split.
         points: (P, 3) model points for ADD(-S) in validation, or None (no ADD(-S), e.g. camera poses).
         diameter: the object diameter (same unit as t), needed with ``points``.
         symmetric: use ADD-S instead of ADD.
-        metadata: JSON-serialisable checkpoint metadata (object id, K, ...), stored in every ``.ckpt``.
+        metadata: JSON-serialisable checkpoint metadata (config, object id, K, ...), stored in every ``.ckpt``
+            and, with the normaliser and the training state, in every exported model.
+        split: a BackboneSplit (its prefix is frozen at every epoch start), or None.
     """
 
     def __init__(
         self,
         model: torch.nn.Module,
-        cfg: dict[str, Any],
+        optim: OptimConfig,
         normalizer: TranslationNormalizer,
         points: torch.Tensor | None = None,
         diameter: float | None = None,
@@ -61,8 +65,8 @@ class PoseLitModule(pl.LightningModule):
     ):
         super().__init__()
         self.model = model
-        self.split = split  # BackboneSplit or None
-        self.cfg = cfg
+        self.split = split
+        self.optim = optim
         self.normalizer = normalizer
         self.register_buffer(
             "t_min", torch.as_tensor(normalizer.t_min, dtype=torch.float32), persistent=False
@@ -77,7 +81,6 @@ class PoseLitModule(pl.LightningModule):
         self.diameter = None if diameter is None else float(diameter)
         self.symmetric = bool(symmetric)
         self.metadata = dict(metadata or {})
-        self._val_distances: list[torch.Tensor] = []
 
     # ----------------------------------------------------------------- steps
     def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
@@ -92,6 +95,14 @@ class PoseLitModule(pl.LightningModule):
         parts = self.model.head.compute_loss(out, batch["R"].float(), t_norm)
         return out, parts
 
+    def _log_parts(self, stage: str, parts: dict[str, torch.Tensor], batch_size: int, **options) -> None:
+        """``<stage>/loss`` (also on the progress bar) and the loss's other parts."""
+        values = {f"{stage}/{name}": value.detach().float() for name, value in parts.items()}
+        self.log(
+            f"{stage}/loss", values.pop(f"{stage}/loss"), batch_size=batch_size, prog_bar=True, **options
+        )
+        self.log_dict(values, batch_size=batch_size, **options)
+
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         try:
             _, parts = self._loss(batch)
@@ -104,25 +115,12 @@ class PoseLitModule(pl.LightningModule):
                     "kept. Try a lower optim.lr / optim.stiefel_lr or optim.gradient_clip_val."
                 ) from exc
             raise
-        loss = parts["loss"]
-        self._stop_if_not_finite(loss)
+        self._stop_if_not_finite(parts["loss"])
         batch_size = len(batch["R"])
-        for name, value in parts.items():
-            if torch.is_tensor(value) and value.numel() == 1:
-                self.log(
-                    f"train/{name}",
-                    value.detach().float(),
-                    batch_size=batch_size,
-                    prog_bar=name == "loss",
-                    on_step=True,
-                    on_epoch=True,
-                    sync_dist=False,
-                )
-        lifted = {
-            f"reeig/lifted_{i}": layer.last_lifted_fraction for i, layer in enumerate(self.model.reeig_layers)
-        }
+        self._log_parts("train", parts, batch_size, on_step=True, on_epoch=True, sync_dist=False)
+        lifted = {f"reeig/lifted_{i}": r.last_lifted_fraction for i, r in enumerate(self.model.reeig_layers)}
         self.log_dict(lifted, batch_size=batch_size, on_step=True, on_epoch=False)
-        return loss
+        return parts["loss"]
 
     def _stop_if_not_finite(self, loss: torch.Tensor) -> None:
         bad = torch.tensor(0.0 if torch.isfinite(loss.detach()).all() else 1.0, device=loss.device)
@@ -146,60 +144,35 @@ class PoseLitModule(pl.LightningModule):
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
         out, parts = self._loss(batch)
         batch_size = len(batch["R"])
-        for name, value in parts.items():
-            if torch.is_tensor(value) and value.numel() == 1:
-                self.log(
-                    f"val/{name}",
-                    value.detach().float(),
-                    batch_size=batch_size,
-                    on_epoch=True,
-                    prog_bar=name == "loss",
-                    sync_dist=True,
-                )
+        self._log_parts("val", parts, batch_size, on_epoch=True, sync_dist=True)
         R_gt, t_gt = batch["R"].float(), batch["t"].float()
         R_pred, t_pred = out["R"].float(), self.denormalize(out["t"])
-        rot_deg = torch.rad2deg(geodesic_distance(R_pred, R_gt))
-        self.log(
-            "val/rotation_error_deg", rot_deg.mean(), batch_size=batch_size, on_epoch=True, sync_dist=True
-        )
-        self.log(
-            "val/translation_error",
-            (t_pred - t_gt).norm(dim=-1).mean(),
-            batch_size=batch_size,
-            on_epoch=True,
-            sync_dist=True,
-        )
+        errors = {
+            "val/rotation_error_deg": torch.rad2deg(geodesic_distance(R_pred, R_gt)).mean(),
+            "val/translation_error": (t_pred - t_gt).norm(dim=-1).mean(),
+        }
+        self.log_dict(errors, batch_size=batch_size, on_epoch=True, sync_dist=True)
         if self.points is not None and self.diameter:
             distances = add_distances(R_pred, t_pred, R_gt, t_gt, self.points, self.symmetric)
             correct = (distances < 0.1 * self.diameter).float()
             self.log(
-                "val/add_s",
-                correct.mean() * 100.0,
-                batch_size=batch_size,
-                on_epoch=True,
-                prog_bar=True,
-                sync_dist=True,
+                "val/add_s", correct.mean() * 100.0, batch_size=batch_size, prog_bar=True, sync_dist=True
             )
 
     # ------------------------------------------------------------ optimizers
     def configure_optimizers(self):
         from cov2pose.spd import MixedOptimizer
 
-        optim = self.cfg["optim"]
         params = [p for p in self.model.parameters() if p.requires_grad]
         if not params:
             raise ValueError("the network has no trainable parameter (frozen backbone and head?)")
         optimizer = MixedOptimizer(
-            params,
-            lr=float(optim["lr"]),
-            stiefel_lr=float(optim["stiefel_lr"]),
-            weight_decay=float(optim["weight_decay"]),
+            params, lr=self.optim.lr, stiefel_lr=self.optim.stiefel_lr, weight_decay=self.optim.weight_decay
         )
+        for group in optimizer.param_groups:  # LearningRateMonitor logs lr/<name>
+            group["name"] = "stiefel" if group["stiefel"] else "euclidean"
         scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            optimizer,
-            mode="min",
-            factor=float(optim["plateau_factor"]),
-            patience=int(optim["plateau_patience"]),
+            optimizer, mode="min", factor=self.optim.plateau_factor, patience=self.optim.plateau_patience
         )
         return {
             "optimizer": optimizer,
@@ -207,17 +180,13 @@ class PoseLitModule(pl.LightningModule):
                 "scheduler": scheduler,
                 "monitor": "val/loss",
                 "interval": "epoch",
-                "frequency": 1,
+                "name": "lr",
             },
         }
 
     def on_train_epoch_start(self) -> None:
         if self.split is not None:
             self.split.freeze_prefix()  # Lightning put every module in train mode
-        optimizer = self.optimizers()
-        optimizer = getattr(optimizer, "optimizer", optimizer)
-        for name, lr in group_learning_rates(optimizer).items():
-            self.log(f"lr/{name}", lr, on_step=False, on_epoch=True, batch_size=1)
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["cov2pose"] = self.export_metadata()
@@ -228,8 +197,6 @@ class PoseLitModule(pl.LightningModule):
 
         meta = {"format": FORMAT, "version": FORMAT_VERSION, **self.metadata}
         meta.update(
-            config=self.cfg,
-            model_config=dict(self.model.config),
             normalizer=self.normalizer.to_dict(),
             epoch=self._epoch_or_zero(),
             global_step=self._step_or_zero(),
@@ -242,17 +209,3 @@ class PoseLitModule(pl.LightningModule):
                     metrics[key] = value
         meta["metrics"] = metrics
         return meta
-
-
-def group_learning_rates(optimizer: torch.optim.Optimizer) -> dict[str, float]:
-    """Learning rate of each parameter group, named ``stiefel`` / ``euclidean`` where the group says so."""
-    rates: dict[str, float] = {}
-    for i, group in enumerate(optimizer.param_groups):
-        kind = group.get("kind") or group.get("name")
-        if kind is None and "stiefel" in group:
-            kind = "stiefel" if group["stiefel"] else "euclidean"
-        name = str(kind) if kind is not None else f"group{i}"
-        if name in rates:
-            name = f"{name}{i}"
-        rates[name] = float(group["lr"])
-    return rates

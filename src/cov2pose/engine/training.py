@@ -23,15 +23,17 @@ from typing import Any
 import lightning.pytorch as pl
 import numpy as np
 import torch
+from lightning.pytorch.callbacks import Checkpoint, ModelCheckpoint
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
 from cov2pose.engine.checkpoint import BEST_NAME, LAST_NAME, read_metadata, safe_torch_load, save_pose_model
-from cov2pose.engine.config import check_backbone_name, dump_config, network_config
+from cov2pose.engine.config import Config, TrainerConfig, dump_config
 from cov2pose.engine.lightning_module import NonFiniteLossError, PoseLitModule
+from cov2pose.errors import UserError
 
 
-class TrainingInterrupted(RuntimeError):
-    """Ctrl-C or SIGTERM stopped training; a resumable checkpoint was written."""
+class TrainingFailed(UserError, RuntimeError):
+    """A training run ended without finishing (it diverged or was interrupted); the message says how."""
 
 
 @dataclasses.dataclass
@@ -44,37 +46,31 @@ class TrainResult:
     message: str = ""
 
 
-def object_run_dir(cfg: dict[str, Any], obj_id: int) -> Path:
-    return Path(cfg["trainer"]["out_dir"]) / f"obj_{int(obj_id):06d}"
+def object_run_dir(cfg: Config, obj_id: int) -> Path:
+    return Path(cfg.trainer.out_dir) / f"obj_{int(obj_id):06d}"
 
 
 # ------------------------------------------------------------------ callbacks
-class SafeExport(pl.Callback):
-    """After every validation: ``last.safetensors``; on a new lowest validation loss: ``best.safetensors``."""
+class SafeExport(Checkpoint):
+    """After each epoch's validation: ``last.safetensors``; ``best.safetensors`` when ``checkpoints`` (the
+    ModelCheckpoint that keeps ``best.ckpt``) has just taken this validation loss as its best.
 
-    def __init__(self, run_dir: Path):
+    A :class:`Checkpoint`, so that Lightning runs it after the ModelCheckpoint listed before it.
+    """
+
+    def __init__(self, run_dir: Path, checkpoints: ModelCheckpoint):
         self.run_dir = Path(run_dir)
-        self.best_loss = float("inf")
+        self.checkpoints = checkpoints
 
-    def on_validation_end(self, trainer: pl.Trainer, module: PoseLitModule) -> None:
-        if trainer.sanity_checking:
-            return
+    def on_train_epoch_end(self, trainer: pl.Trainer, module: PoseLitModule) -> None:
         loss = trainer.callback_metrics.get("val/loss")
-        if loss is None or not torch.isfinite(loss):
+        if loss is None or not torch.isfinite(loss) or not trainer.is_global_zero:
             return  # a non-finite validation never replaces a good checkpoint
-        if not trainer.is_global_zero:
-            return
         meta = module.export_metadata()
         save_pose_model(self.run_dir / LAST_NAME, module.model, meta)
-        if float(loss) < self.best_loss:
-            self.best_loss = float(loss)
+        best = self.checkpoints.best_model_score
+        if best is not None and float(best) == float(loss):
             save_pose_model(self.run_dir / BEST_NAME, module.model, meta)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"best_loss": self.best_loss}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        self.best_loss = float(state_dict.get("best_loss", float("inf")))
 
 
 class FaultHandler(pl.Callback):
@@ -97,16 +93,28 @@ class FaultHandler(pl.Callback):
         self.saved = path
 
 
-# ------------------------------------------------------------------ training
-def object_model_info(cfg: dict[str, Any], obj_id: int) -> dict[str, Any]:
-    """Diameter, symmetry, bounding box and evaluation points of a BOP object (empty for camera poses)."""
-    if cfg["data"]["kind"] != "bop":
-        return {}
-    from cov2pose.data.bop import object_model_info as bop_object_info
+def _callbacks(
+    cfg: Config, run_dir: Path, extra: list[pl.Callback]
+) -> tuple[list[pl.Callback], FaultHandler]:
+    from lightning.pytorch.callbacks import LearningRateMonitor, TQDMProgressBar
 
-    return bop_object_info(cfg["data"]["root"], obj_id, cfg["data"]["name"])
+    checkpoints = ModelCheckpoint(
+        dirpath=run_dir / "checkpoints",
+        filename="best",
+        monitor="val/loss",
+        mode="min",
+        save_top_k=1,
+        save_last=True,
+        auto_insert_metric_name=False,
+    )
+    faults = FaultHandler(run_dir / "checkpoints")
+    callbacks = [checkpoints, SafeExport(run_dir, checkpoints), faults, LearningRateMonitor("epoch"), *extra]
+    if cfg.trainer.progress_bar:
+        callbacks.append(TQDMProgressBar(refresh_rate=1))
+    return callbacks, faults
 
 
+# ------------------------------------------------------------------ the pieces of one run
 def subsample_points(points: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     if len(points) <= count:
         return points
@@ -121,87 +129,16 @@ def check_resume_checkpoint(path: Path, obj_id: int) -> None:
         raise ValueError(f"{path}: checkpoint made for object {meta.get('obj_id')}, not object {obj_id}")
 
 
-def _resolve_resume(cfg: dict[str, Any], run_dir: Path) -> Path | None:
-    resume = cfg["trainer"]["resume"]
-    if resume in (None, False, ""):
-        return None
+def resume_checkpoint(cfg: Config, run_dir: Path, obj_id: int) -> Path | None:
+    """The checkpoint to resume from (checked), or None for a new run; refuses to overwrite a run."""
+    resume = cfg.trainer.resume
     if resume == "auto":
         path = run_dir / "checkpoints" / "last.ckpt"
-        return path if path.is_file() else None
-    path = Path(resume)
-    if not path.is_file():
-        raise FileNotFoundError(f"trainer.resume={resume}: no such checkpoint file")
-    return path
-
-
-def _trainer_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
-    t = cfg["trainer"]
-    accelerator = t["accelerator"]
-    on_gpu = accelerator in ("gpu", "cuda") or (accelerator == "auto" and torch.cuda.is_available())
-    deterministic: bool | str = bool(t["deterministic"])
-    if deterministic and on_gpu:
-        deterministic = "warn"  # some CUDA kernels (eigh, index ops) have no deterministic variant
-    strategy = t["strategy"]
-    if strategy == "ddp" and not on_gpu:
-        from lightning.pytorch.strategies import DDPStrategy
-
-        strategy = DDPStrategy(process_group_backend="gloo")
-    kwargs = dict(
-        max_epochs=int(t["max_epochs"]),
-        max_steps=int(t["max_steps"]),
-        accelerator=accelerator,
-        devices=t["devices"],
-        num_nodes=int(t["num_nodes"]),
-        strategy=strategy,
-        precision=t["precision"],
-        deterministic=deterministic,
-        log_every_n_steps=int(t["log_every_n_steps"]),
-        enable_progress_bar=bool(t["progress_bar"]),
-        gradient_clip_val=cfg["optim"]["gradient_clip_val"],
-        enable_model_summary=bool(t["progress_bar"]),
-    )
-    for key in ("limit_train_batches", "limit_val_batches"):
-        if t[key] is not None:
-            kwargs[key] = t[key]
-    return kwargs
-
-
-def train(cfg: dict[str, Any], callbacks: list[pl.Callback] | None = None) -> list[TrainResult]:
-    """Train one model per object of ``cfg['data']['objects']``; stops at the first failure.
-
-    ``callbacks``: extra Lightning callbacks for every object's trainer.
-    """
-    check_backbone_name(cfg["model"]["backbone"])
-    root = cfg["data"]["root"]
-    if root is None:
-        raise ValueError("data.root is not set: pass data.root=/path/to/dataset on the command line")
-    if not Path(root).is_dir():
-        raise FileNotFoundError(f"data.root={root}: no such directory")
-    out_dir = Path(cfg["trainer"]["out_dir"])
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.yaml").write_text(dump_config(cfg))
-    results = []
-    for obj_id in cfg["data"]["objects"]:
-        result = train_object(cfg, int(obj_id), callbacks)
-        results.append(result)
-        if result.status != "finished":
-            break
-    return results
-
-
-def train_object(
-    cfg: dict[str, Any], obj_id: int, extra_callbacks: list[pl.Callback] | None = None
-) -> TrainResult:
-    """Train the network of one object; returns where its checkpoints are and how the run ended."""
-    from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
-    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
-
-    from cov2pose.engine.datamodule import PoseDataModule
-    from cov2pose.models import build_model
-
-    run_dir = object_run_dir(cfg, obj_id)
-    ckpt_dir = run_dir / "checkpoints"
-    resume = _resolve_resume(cfg, run_dir)
+        resume = path if path.is_file() else None
+    elif resume is not None:
+        resume = Path(resume)
+        if not resume.is_file():
+            raise FileNotFoundError(f"trainer.resume={resume}: no such checkpoint file")
     if resume is None and any((run_dir / n).exists() for n in (BEST_NAME, LAST_NAME, "checkpoints")):
         raise FileExistsError(
             f"{run_dir} already holds a training run; pass trainer.resume=auto to continue it, or choose "
@@ -209,36 +146,75 @@ def train_object(
         )
     if resume is not None:
         check_resume_checkpoint(resume, obj_id)
+    return resume
 
-    pl.seed_everything(int(cfg["seed"]), workers=True, verbose=False)
-    model = build_model(network_config(cfg["model"]))
+
+def build_network(cfg: Config):
+    """(network, BackboneSplit or None) with the config's seed: the model section, lambda = loss.weight."""
+    from cov2pose.models import build_model
+
+    pl.seed_everything(cfg.seed, workers=True, verbose=False)
+    model = build_model(cfg.model.network(), regularizer_weight=cfg.loss.weight)
     split = None
-    if cfg["model"]["trainable_stages"] is not None:
+    if cfg.model.trainable_stages is not None:
         from cov2pose.engine.backbone_split import BackboneSplit
 
-        split = BackboneSplit(model.backbone, int(cfg["model"]["trainable_stages"]))
+        split = BackboneSplit(model.backbone, cfg.model.trainable_stages)
         split.freeze_prefix()
-    datamodule = PoseDataModule(
-        cfg, obj_id, backbone=model.backbone, cache_dir=run_dir / "cache", split=split
+    return model, split
+
+
+def build_datamodule(cfg: Config, obj_id: int, model, split, run_dir: Path):
+    from cov2pose.engine.datamodule import PoseDataModule
+
+    model_cfg = cfg.model
+    return PoseDataModule(
+        cfg.data,
+        obj_id,
+        model.backbone,
+        input_size=model_cfg.input_size,
+        batch_size=cfg.trainer.batch_size,
+        seed=cfg.seed,
+        progress=cfg.trainer.progress_bar,
+        cache_dir=run_dir / "cache",
+        # what makes the cached features besides the images
+        cache_key={
+            "backbone": model_cfg.backbone,
+            "pretrained": str(model_cfg.pretrained),
+            "weights": model_cfg.weights,
+            "input_size": list(model_cfg.input_size),
+            "trainable_stages": model_cfg.trainable_stages,
+        },
+        split=split,
     )
-    info = object_model_info(cfg, obj_id)
+
+
+def build_module(cfg: Config, obj_id: int, model, datamodule, split) -> PoseLitModule:
+    """The LightningModule of one object: its validation points and the metadata its checkpoints carry."""
+    info: dict[str, Any] = {}
+    if cfg.data.kind == "bop":
+        from cov2pose.data.bop import object_model_info
+
+        info = object_model_info(cfg.data.root, obj_id, cfg.data.name)
     points = info.pop("points", None)
     if points is not None:
-        points = subsample_points(points, int(cfg["data"]["eval_points"]), int(cfg["seed"]))
+        points = subsample_points(points, cfg.data.eval_points, cfg.seed)
     metadata = {
         "obj_id": int(obj_id),
-        "dataset": cfg["data"]["name"],
-        "dataset_kind": cfg["data"]["kind"],
+        "dataset": cfg.data.name,
+        "dataset_kind": cfg.data.kind,
         "K": np.asarray(datamodule.info["K"]).tolist(),
         "image_size": datamodule.info["orig_size"],
-        "input_size": list(cfg["model"]["input_size"]),
+        "input_size": list(cfg.model.input_size),
         "model_info": info,
         "train_size": len(datamodule.train_idx),
         "val_size": len(datamodule.val_idx),
+        "config": cfg.to_dict(),
+        "model_config": model.config.to_dict(),
     }
-    module = PoseLitModule(
+    return PoseLitModule(
         model,
-        cfg,
+        cfg.optim,
         datamodule.normalizer,
         points=points,
         diameter=info.get("diameter"),
@@ -246,53 +222,104 @@ def train_object(
         metadata=metadata,
         split=split,
     )
-    run_dir.mkdir(parents=True, exist_ok=True)
-    datamodule.normalizer.save(run_dir / "normalizer.json")
 
-    faults = FaultHandler(ckpt_dir)
-    callbacks: list[pl.Callback] = [
-        ModelCheckpoint(
-            dirpath=ckpt_dir,
-            filename="best",
-            monitor="val/loss",
-            mode="min",
-            save_top_k=1,
-            save_last=True,
-            auto_insert_metric_name=False,
-        ),
-        SafeExport(run_dir),
-        faults,
-        *(extra_callbacks or []),
-    ]
-    if cfg["trainer"]["progress_bar"]:
-        callbacks.append(TQDMProgressBar(refresh_rate=1))
-    loggers = [
-        TensorBoardLogger(run_dir / "logs", name="tensorboard", default_hp_metric=False),
-        CSVLogger(run_dir / "logs", name="csv"),
-    ]
-    trainer = pl.Trainer(
-        callbacks=callbacks, logger=loggers, default_root_dir=str(run_dir), **_trainer_kwargs(cfg)
+
+def trainer_options(trainer: TrainerConfig, gradient_clip_val: float | None) -> dict[str, Any]:
+    """``pl.Trainer`` keyword arguments of the trainer section."""
+    on_gpu = trainer.accelerator in ("gpu", "cuda") or (
+        trainer.accelerator == "auto" and torch.cuda.is_available()
     )
-    status, message = "finished", ""
+    # some CUDA kernels (eigh, index ops) have no deterministic variant: warn there instead of failing
+    deterministic: bool | str = "warn" if trainer.deterministic and on_gpu else trainer.deterministic
+    strategy: Any = trainer.strategy
+    if strategy == "ddp" and not on_gpu:
+        from lightning.pytorch.strategies import DDPStrategy
+
+        strategy = DDPStrategy(process_group_backend="gloo")
+    same = (
+        "max_epochs",
+        "max_steps",
+        "accelerator",
+        "devices",
+        "num_nodes",
+        "precision",
+        "log_every_n_steps",
+    )
+    options = {name: getattr(trainer, name) for name in same}
+    for name in ("limit_train_batches", "limit_val_batches"):  # None: Lightning's default, all batches
+        if getattr(trainer, name) is not None:
+            options[name] = getattr(trainer, name)
+    options.update(strategy=strategy, deterministic=deterministic, gradient_clip_val=gradient_clip_val)
+    options.update(enable_progress_bar=trainer.progress_bar, enable_model_summary=trainer.progress_bar)
+    return options
+
+
+def _fit(
+    trainer: pl.Trainer, module, datamodule, resume: Path | None, faults: FaultHandler
+) -> tuple[str, str]:
+    """Run ``trainer.fit``; (status, message) of how it ended."""
     try:
         trainer.fit(
             module, datamodule=datamodule, ckpt_path=str(resume) if resume else None, weights_only=True
         )
     except NonFiniteLossError as exc:
-        status, message = "diverged", str(exc)
+        return "diverged", str(exc)
     except (KeyboardInterrupt, SystemExit) as exc:
         if not trainer.interrupted and not isinstance(exc, SIGTERMException):
             raise
-        status = "interrupted"
-        message = (
+        obj_id, saved = module.metadata.get("obj_id"), faults.saved or faults.ckpt_dir / "last.ckpt"
+        return "interrupted", (
             f"training of object {obj_id} interrupted at epoch {trainer.current_epoch}, "
-            f"step {trainer.global_step}; resumable checkpoint: {faults.saved or ckpt_dir / 'last.ckpt'} "
-            "(continue with trainer.resume=auto)"
+            f"step {trainer.global_step}; resumable checkpoint: {saved} (continue with trainer.resume=auto)"
         )
-    best = run_dir / BEST_NAME
-    last = run_dir / LAST_NAME
+    return "finished", ""
+
+
+# ------------------------------------------------------------------ training
+def train(cfg: Config, callbacks: list[pl.Callback] | None = None) -> list[TrainResult]:
+    """Train one model per object of ``cfg.data.objects``; stops at the first failure.
+
+    ``callbacks``: extra Lightning callbacks for every object's trainer.
+    """
+    if cfg.data.root is None:
+        raise ValueError("data.root is not set: pass data.root=/path/to/dataset on the command line")
+    if not Path(cfg.data.root).is_dir():
+        raise FileNotFoundError(f"data.root={cfg.data.root}: no such directory")
+    out_dir = Path(cfg.trainer.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.yaml").write_text(dump_config(cfg))
+    results = []
+    for obj_id in cfg.data.objects:
+        result = train_object(cfg, obj_id, callbacks)
+        results.append(result)
+        if result.status != "finished":
+            break
+    return results
+
+
+def train_object(cfg: Config, obj_id: int, extra_callbacks: list[pl.Callback] | None = None) -> TrainResult:
+    """Train the network of one object; returns where its checkpoints are and how the run ended."""
+    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+
+    run_dir = object_run_dir(cfg, obj_id)
+    resume = resume_checkpoint(cfg, run_dir, obj_id)
+    model, split = build_network(cfg)
+    datamodule = build_datamodule(cfg, obj_id, model, split, run_dir)
+    module = build_module(cfg, obj_id, model, datamodule, split)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    datamodule.normalizer.save(run_dir / "normalizer.json")
+
+    callbacks, faults = _callbacks(cfg, run_dir, list(extra_callbacks or []))
+    loggers = [
+        TensorBoardLogger(run_dir / "logs", name="tensorboard", default_hp_metric=False),
+        CSVLogger(run_dir / "logs", name="csv"),
+    ]
+    options = trainer_options(cfg.trainer, cfg.optim.gradient_clip_val)
+    trainer = pl.Trainer(callbacks=callbacks, logger=loggers, default_root_dir=str(run_dir), **options)
+    status, message = _fit(trainer, module, datamodule, resume, faults)
     if trainer.is_global_zero and status == "finished":
         _plot_curves(trainer, run_dir)
+    best, last = run_dir / BEST_NAME, run_dir / LAST_NAME
     return TrainResult(
         obj_id, run_dir, best if best.is_file() else None, last if last.is_file() else None, status, message
     )

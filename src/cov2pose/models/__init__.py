@@ -1,9 +1,11 @@
 """cov2pose.models: timm backbones, pose heads and the Cov2Pose network.
 
-``build_model(model_cfg)`` is the entry point; ``network.py`` holds the forward pass in a few lines.
+``build_model(ModelConfig(...))`` is the entry point; ``network.py`` holds the forward pass in a few lines.
 """
 
 from cov2pose.models.backbones import Backbone, PretrainedWeightsUnavailable, create_backbone, read_state_dict
+from cov2pose.models.config import ModelConfig
+from cov2pose.models.features import extract_features
 from cov2pose.models.heads import (
     HEAD_NAMES,
     CovarianceMLPHead,
@@ -15,10 +17,9 @@ from cov2pose.models.heads import (
     auto_spd_dims,
     build_head,
 )
-from cov2pose.models.network import DEFAULT_MODEL_CONFIG, Cov2Pose, build_model, resolve_model_config
+from cov2pose.models.network import Cov2Pose, build_model
 
 __all__ = [
-    "DEFAULT_MODEL_CONFIG",
     "HEAD_NAMES",
     "Backbone",
     "Cov2Pose",
@@ -26,6 +27,7 @@ __all__ = [
     "EulerSPDHead",
     "GlobalPoolMLPHead",
     "LogTangentHead",
+    "ModelConfig",
     "PoseHead",
     "PretrainedWeightsUnavailable",
     "SPDPoseHead",
@@ -33,6 +35,6 @@ __all__ = [
     "build_head",
     "build_model",
     "create_backbone",
+    "extract_features",
     "read_state_dict",
-    "resolve_model_config",
 ]

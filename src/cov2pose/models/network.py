@@ -1,7 +1,7 @@
 """The Cov2Pose network: image -> backbone features -> covariance -> SPD head -> Cholesky pose decode.
 
-    model = build_model({"backbone": "efficientnet_lite0", "pretrained": "imagenet-lite0",
-                         "input_size": [256, 256], "head": "spd"})
+    model = build_model(ModelConfig(backbone="efficientnet_lite0", pretrained="imagenet-lite0",
+                                    input_size=(256, 256), head="spd"))
     out = model(images)          # images (B, 3, 256, 256), normalised with model.backbone.mean / .std
     out["R"], out["t"]           # (B, 3, 3) rotation, (B, 3) translation in the normalised range
     loss = model.compute_loss(out, R_gt, t_gt_norm)["loss"]
@@ -12,46 +12,28 @@ TranslationNormalizer it stores next to the checkpoint.
 
 from __future__ import annotations
 
-import copy
+from collections.abc import Mapping
 
 import torch
 from torch import Tensor, nn
 
 from cov2pose.models.backbones import Backbone, create_backbone
-from cov2pose.models.heads import HEAD_NAMES, PoseHead, build_head
+from cov2pose.models.config import ModelConfig
+from cov2pose.models.heads import PoseHead, build_head
 
-DEFAULT_MODEL_CONFIG: dict = {
-    "backbone": "tf_efficientnet_b6",  # any timm name; "efficientnet_lite0" = timm's tf_efficientnet_lite0
-    "pretrained": False,  # False | True (timm hub) | "imagenet-lite0" (PyPI ImageNet Lite0, offline)
-    "weights": None,  # local weights file (.safetensors / .pth state dict); overrides pretrained
-    "input_size": [528, 528],  # [H, W] of the images the network takes
-    "head": "spd",  # one of cov2pose.models.heads.HEAD_NAMES
-    "spd_dims": None,  # [N, ..., 4] (3 for euler_spd), or null = auto_spd_dims(N)
-    "pool_to": None,  # [h, w]: average-pool the feature map to h x w before the covariance, or null
-    "reeig_eps": 1e-4,
-    # "float32" | "float64": precision of covariance + SPD head + decode. float64: on ImageNet features at
-    # 17 x 17 (condition ~1e7, benchmarks/bench_head_precision.py) float32 gradients agree to <= 3e-4, but
-    # float32 ReEig output can turn slightly indefinite at that conditioning (rounding ~ eps32 * |X|), which
-    # stops training at the Cholesky decode; float64 costs ~1.5x the head, under 1% of a training step.
-    "head_dtype": "float64",
-    "freeze_backbone": False,
-    "channels_last": True,  # CNN backbones in channels_last memory format (faster on CPU)
-    "cov_normalize": None,  # null | "trace": scale each covariance to mean eigenvalue 1
-    "mlp_hidden": 256,  # hidden width of the "mlp" and "gap_mlp" heads
-}
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
 class Cov2Pose(nn.Module):
-    """Backbone + pose head. ``config`` is the full model config (it goes into checkpoint metadata)."""
+    """Backbone + pose head. ``config`` is the network's ModelConfig (it goes into checkpoint metadata)."""
 
-    def __init__(self, backbone: Backbone, head: PoseHead, config: dict):
+    def __init__(self, backbone: Backbone, head: PoseHead, config: ModelConfig):
         super().__init__()
         self.backbone = backbone
         self.head = head
-        self.config = copy.deepcopy(config)
-        self.input_size = tuple(config["input_size"])
-        self.freeze_backbone = bool(config.get("freeze_backbone", False))
+        self.config = config
+        self.input_size = config.input_size
+        self.freeze_backbone = config.freeze_backbone
         if self.freeze_backbone:
             self.backbone.requires_grad_(False)
 
@@ -97,76 +79,42 @@ class Cov2Pose(nn.Module):
             raise ValueError(f"Cov2Pose: expected float images (normalised), got dtype {images.dtype}")
 
 
-def resolve_model_config(model_cfg: dict | None) -> dict:
-    """``model_cfg`` with defaults filled in and every value checked; raises ValueError naming the key."""
-    model_cfg = {} if model_cfg is None else model_cfg
-    if not isinstance(model_cfg, dict):
-        raise ValueError(f"model config must be a mapping, got {type(model_cfg).__name__}")
-    unknown = sorted(set(model_cfg) - set(DEFAULT_MODEL_CONFIG))
-    if unknown:
-        raise ValueError(f"unknown model config key(s) {unknown}; valid keys: {sorted(DEFAULT_MODEL_CONFIG)}")
-    cfg = {**copy.deepcopy(DEFAULT_MODEL_CONFIG), **copy.deepcopy(model_cfg)}
-    size = cfg["input_size"]
-    if isinstance(size, int) and not isinstance(size, bool):
-        size = [size, size]
-    if not (
-        isinstance(size, (list, tuple))
-        and len(size) == 2
-        and all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in size)
-    ):
-        raise ValueError(f"model.input_size: expected [H, W], positive integers, got {cfg['input_size']!r}")
-    cfg["input_size"] = list(size)
-    if cfg["head"] not in HEAD_NAMES:
-        raise ValueError(f"model.head: unknown head {cfg['head']!r}; choose one of: {', '.join(HEAD_NAMES)}")
-    if cfg["head_dtype"] not in _DTYPES:
-        raise ValueError(f"model.head_dtype: expected 'float32' or 'float64', got {cfg['head_dtype']!r}")
-    eps = cfg["reeig_eps"]
-    if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not eps > 0:
-        raise ValueError(f"model.reeig_eps: expected a positive number, got {eps!r}")
-    if cfg["pool_to"] is not None:
-        cfg["pool_to"] = list(cfg["pool_to"]) if isinstance(cfg["pool_to"], (list, tuple)) else cfg["pool_to"]
-    if cfg["spd_dims"] is not None and isinstance(cfg["spd_dims"], tuple):
-        cfg["spd_dims"] = list(cfg["spd_dims"])
-    for key in ("freeze_backbone", "channels_last"):
-        if not isinstance(cfg[key], bool):
-            raise ValueError(f"model.{key}: expected true or false, got {cfg[key]!r}")
-    return cfg
+def build_model(config: ModelConfig | Mapping | None = None, *, regularizer_weight: float = 1e-3) -> Cov2Pose:
+    """Build a Cov2Pose network from a :class:`ModelConfig` (or a mapping of its fields; None: the defaults).
 
-
-def build_model(model_cfg: dict | None = None) -> Cov2Pose:
-    """Build a Cov2Pose network from a model config (keys and defaults: ``DEFAULT_MODEL_CONFIG``).
-
-    Checks the config before building anything heavy and runs one dummy image through the backbone to learn
-    the feature shape, from which the covariance size N and the automatic SPD sizes follow.
-    To rebuild a trained model from its checkpoint config without fetching weights again, pass
-    ``{**config, "pretrained": False, "weights": None}`` and load the checkpoint's state dict.
+    ``regularizer_weight`` is lambda of eq. 10, the weight of the 6D orthonormality term in the heads' loss
+    (the engine passes the config's ``loss.weight``). Runs one dummy image through the backbone to learn the
+    feature shape, from which the covariance size N and the automatic SPD sizes follow. To rebuild a trained
+    model from its checkpoint without fetching weights again, pass ``config.without_downloads()`` and load the
+    checkpoint's state dict.
     """
-    cfg = resolve_model_config(model_cfg)
-    input_size = tuple(cfg["input_size"])
+    if not isinstance(config, ModelConfig):
+        config = ModelConfig.from_dict(config, source="model config", prefix="model")
     backbone = create_backbone(
-        cfg["backbone"],
-        pretrained=cfg["pretrained"],
-        weights=cfg["weights"],
-        channels_last=cfg["channels_last"],
-        **_size_kwargs(cfg["backbone"], input_size),
+        config.backbone,
+        pretrained=config.pretrained,
+        weights=config.weights,
+        channels_last=config.channels_last,
+        **_size_kwargs(config.backbone, config.input_size),
     )
     try:
-        feature_shape = backbone.output_shape(input_size)
+        feature_shape = backbone.output_shape(config.input_size)
     except (RuntimeError, AssertionError, ValueError) as exc:
         raise ValueError(
-            f"model.input_size {list(input_size)} does not fit backbone {cfg['backbone']!r}: {exc}"
+            f"model.input_size {list(config.input_size)} does not fit backbone {config.backbone!r}: {exc}"
         ) from exc
     head = build_head(
-        cfg["head"],
+        config.head,
         feature_shape,
-        spd_dims=cfg["spd_dims"],
-        pool_to=cfg["pool_to"],
-        reeig_eps=float(cfg["reeig_eps"]),
-        dtype=_DTYPES[cfg["head_dtype"]],
-        cov_normalize=cfg["cov_normalize"],
-        mlp_hidden=cfg["mlp_hidden"],
+        spd_dims=config.spd_dims,
+        pool_to=config.pool_to,
+        reeig_eps=config.reeig_eps,
+        dtype=_DTYPES[config.head_dtype],
+        cov_normalize=config.cov_normalize,
+        mlp_hidden=config.mlp_hidden,
+        regularizer_weight=regularizer_weight,
     )
-    model = Cov2Pose(backbone, head, cfg)
+    model = Cov2Pose(backbone, head, config)
     model.feature_shape = feature_shape
     return model
 

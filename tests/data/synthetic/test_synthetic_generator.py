@@ -235,12 +235,13 @@ def test_scene_settings_restrict_views_and_occlusion(tmp_path):
 def test_full_masks_equal_each_target_drawn_alone():
     # The generator draws alone only targets whose box meets another instance's box; check the shortcut
     # against drawing every target alone.
+    from cov2pose.data.synthetic import SynthSpec
     from cov2pose.data.synthetic.generator import SceneRenderer, resolve_objects
-    from cov2pose.data.synthetic.layout import SceneConfig
-    from cov2pose.render import Instance, default_intrinsics
+    from cov2pose.render import Instance
 
-    K = default_intrinsics(160, 120)
-    state = SceneRenderer(resolve_objects(None), 160, 120, K, SceneConfig(apparent_size=(0.2, 0.4)), seed=0)
+    spec = SynthSpec(width=160, height=120, scene={"apparent_size": (0.2, 0.4)})
+    K = spec.K
+    state = SceneRenderer(resolve_objects(None), spec)
     try:
         shortcut_used = 0
         for i in range(12):

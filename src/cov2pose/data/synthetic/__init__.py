@@ -2,6 +2,7 @@
 
     >>> from cov2pose.data.synthetic import generate_dataset, DEFAULT_OBJECTS   # doctest: +SKIP
     >>> generate_dataset("synth", objects=["duck"], n_train=200, n_test=50, width=320, height=240)  # +SKIP
+    >>> generate_dataset("synth", SynthSpec(objects=["duck"], n_train=200), workers=2)  # doctest: +SKIP
 
 Names are imported lazily so that ``cov2pose --help`` does not pay for trimesh / OpenGL imports.
 """
@@ -14,6 +15,7 @@ _EXPORTS = {
     "generate_dataset": "cov2pose.data.synthetic.generator",
     "resolve_objects": "cov2pose.data.synthetic.generator",
     "SceneConfig": "cov2pose.data.synthetic.layout",
+    "SynthSpec": "cov2pose.data.synthetic.spec",
     "DEFAULT_OBJECTS": "cov2pose.data.synthetic.objects",
     "ObjectModel": "cov2pose.data.synthetic.objects",
     "available_objects": "cov2pose.data.synthetic.objects",

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 # Duplicated from objects.DEFAULT_OBJECTS so that building the parser imports nothing heavy.
 _DEFAULT_OBJECTS_HELP = "duck mug teddy bunny"
@@ -15,6 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--mesh",
+        dest="meshes",
         action="append",
         default=[],
         metavar="PATH",
@@ -27,8 +27,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help=f"default objects to use (default: {_DEFAULT_OBJECTS_HELP}, or none when --mesh is given)",
     )
-    parser.add_argument("--train", type=int, default=200, metavar="N", help="training images (default 200)")
-    parser.add_argument("--test", type=int, default=50, metavar="M", help="test images (default 50)")
+    parser.add_argument(
+        "--train", dest="n_train", type=int, default=200, metavar="N", help="training images (default 200)"
+    )
+    parser.add_argument(
+        "--test", dest="n_test", type=int, default=50, metavar="M", help="test images (default 50)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="random seed; same seed, same files (default 0)")
     parser.add_argument("--width", type=int, default=640, metavar="W", help="image width (default 640)")
     parser.add_argument("--height", type=int, default=480, metavar="H", help="image height (default 480)")
@@ -41,26 +45,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cov2pose.data.synthetic.generator import generate_dataset
+    from cov2pose.data.synthetic import SynthSpec, generate_dataset
 
-    try:
-        out = generate_dataset(
-            args.out_dir,
-            objects=args.objects,
-            meshes=args.mesh,
-            n_train=args.train,
-            n_test=args.test,
-            seed=args.seed,
-            width=args.width,
-            height=args.height,
-            occluders=args.occluders,
-            workers=args.workers,
-            overwrite=args.overwrite,
-            progress=True,
-            rgb_format="jpg" if args.jpg else "png",
-        )
-    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError) as exc:
-        print(f"cov2pose synth: error: {exc}", file=sys.stderr)
-        return 2
+    fields = ("objects", "meshes", "n_train", "n_test", "seed", "width", "height", "occluders")
+    spec = SynthSpec(
+        **{name: getattr(args, name) for name in fields}, rgb_format="jpg" if args.jpg else "png"
+    )
+    out = generate_dataset(args.out_dir, spec, workers=args.workers, overwrite=args.overwrite)
     print(f"wrote a BOP dataset to {out}")
     return 0

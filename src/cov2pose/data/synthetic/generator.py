@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import ndtri
 
-from cov2pose.data.synthetic.layout import SceneConfig, place_occluders, place_targets
+from cov2pose.data.synthetic.layout import place_occluders, place_targets
 from cov2pose.data.synthetic.objects import (
     DEFAULT_OBJECTS,
     ObjectModel,
@@ -30,7 +30,8 @@ from cov2pose.data.synthetic.objects import (
     load_object_mesh,
     primitive_meshes,
 )
-from cov2pose.render import Instance, Light, default_intrinsics, project_points, validate_intrinsics
+from cov2pose.data.synthetic.spec import SynthSpec, check_count
+from cov2pose.render import Instance, Light, project_points
 
 SPLITS = (("train_pbr", 0), ("test", 1))
 # What generate_dataset writes at the top of its output folder (and removes with overwrite=True).
@@ -82,16 +83,14 @@ def resolve_objects(objects, meshes: Sequence = (), mesh_units: str = "auto") ->
 class SceneRenderer:
     """Per-process state: one OpenGL renderer with the targets and distractors uploaded."""
 
-    def __init__(
-        self, objects, width, height, K, config: SceneConfig, seed, rgb_format="png", write_depth=True
-    ):
+    def __init__(self, objects: list[ObjectModel], spec: SynthSpec):
         from cov2pose.data.synthetic.backgrounds import load_background_textures
         from cov2pose.render import Renderer
 
-        self.objects, self.width, self.height = objects, width, height
-        self.K, self.config, self.seed = np.asarray(K, dtype=np.float64), config, seed
-        self.rgb_format, self.write_depth = rgb_format, write_depth
-        self.renderer = Renderer(width, height, near=NEAR_MM, far=FAR_MM)
+        self.objects, self.width, self.height = objects, spec.width, spec.height
+        self.K, self.config, self.seed = spec.K, spec.scene, spec.seed
+        self.rgb_format, self.write_depth = spec.rgb_format, spec.write_depth
+        self.renderer = Renderer(spec.width, spec.height, near=NEAR_MM, far=FAR_MM)
         for i, model in enumerate(objects):
             self.renderer.add_mesh(f"target{i}", model.mesh)
         self.distractors = primitive_meshes() + [load_distractor_mesh("lego")]
@@ -275,12 +274,6 @@ def _worker_run(job: SceneJob, out_dir: str) -> list[dict]:
     return _STATE.run_job(job, Path(out_dir), on_image=lambda: _PROGRESS.put(1))
 
 
-def _check_count(name: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def prepare_output_dir(out_dir: Path, overwrite: bool) -> None:
     """Refuse a non-empty folder unless overwrite; with overwrite remove only what this generator writes."""
     if out_dir.exists() and not out_dir.is_dir():
@@ -301,117 +294,110 @@ def prepare_output_dir(out_dir: Path, overwrite: bool) -> None:
 
 def generate_dataset(
     out_dir,
-    objects: Sequence[str] | None = None,
-    meshes: Sequence = (),
-    n_train: int = 200,
-    n_test: int = 50,
-    seed: int = 0,
-    width: int = 640,
-    height: int = 480,
-    occluders: int | None = None,
+    spec: SynthSpec | None = None,
+    *,
     workers: int = 1,
     overwrite: bool = False,
     progress: bool = True,
-    *,
-    K=None,
-    scene: SceneConfig | dict | None = None,
-    images_per_scene: int = 100,
-    rgb_format: str = "png",
-    write_depth: bool = True,
-    mesh_units: str = "auto",
-    preview: bool = True,
+    **spec_fields,
 ) -> Path:
-    """Write a synthetic BOP dataset to ``out_dir`` and return its path.
+    """Write a synthetic BOP dataset described by ``spec`` (or by :class:`SynthSpec` fields given as keywords,
+    ``generate_dataset(out, objects=["duck"], n_train=100)``) to ``out_dir``; returns its path.
 
-    objects: default object names (see DEFAULT_OBJECTS; None = all of them unless meshes are given);
-    meshes: extra mesh files (OBJ/PLY/GLB..., units per ``mesh_units``, see ``load_mesh_file``); obj ids
-    run from 1 over objects then meshes. n_train / n_test: images in ``train_pbr/`` and ``test/``, split
-    into scenes of ``images_per_scene``. occluders: distractors per image (default: ``scene.occluders``, 2).
-    K: (3, 3) intrinsics, default a LINEMOD-like camera scaled to the image. scene: a SceneConfig (or a
-    dict of its fields) for poses, sizes, light and noise. workers: processes (spawned, one renderer
-    each); the files are byte-identical for any number of workers. rgb_format: "png" or "jpg".
-    preview: also write ``preview.png``, the first training images with their visible outlines and
-    the models' 3D boxes drawn from the written ground truth.
-
-    Raises FileExistsError for a non-empty out_dir without overwrite, ValueError for bad arguments,
-    FileNotFoundError / ValueError for unusable meshes.
+    workers: processes (spawned, one renderer each); the files are byte-identical for any number of workers.
+    Raises FileExistsError for a non-empty out_dir without ``overwrite``, ValueError for bad settings,
+    FileNotFoundError / ValueError for unusable meshes; all of them before anything is written.
     """
-    from tqdm.auto import tqdm
-
-    n_train, n_test = _check_count("n_train", n_train, 0), _check_count("n_test", n_test, 0)
-    if n_train + n_test == 0:
-        raise ValueError("n_train + n_test must be at least 1")
-    workers = _check_count("workers", workers, 1)
-    images_per_scene = _check_count("images_per_scene", images_per_scene, 1)
-    seed = _check_count("seed", seed, 0)
-    if rgb_format not in ("png", "jpg"):
-        raise ValueError(f"rgb_format must be 'png' or 'jpg', got {rgb_format!r}")
-    K = default_intrinsics(width, height) if K is None else validate_intrinsics(K, width, height)
-    if isinstance(scene, dict):
-        known = {f.name for f in dataclasses.fields(SceneConfig)}
-        if set(scene) - known:
-            raise ValueError(f"unknown scene settings {sorted(set(scene) - known)}; known: {sorted(known)}")
-        scene = SceneConfig(**scene)
-    scene = scene or SceneConfig()
-    if occluders is not None:
-        scene = dataclasses.replace(scene, occluders=occluders)
-    models = resolve_objects(objects, meshes, mesh_units)
-
+    if spec is None:
+        spec = SynthSpec(**spec_fields)
+    elif spec_fields:
+        raise TypeError(f"generate_dataset: give a SynthSpec or its fields, not both ({sorted(spec_fields)})")
+    workers = check_count("workers", workers, 1)
+    models = resolve_objects(spec.objects, spec.meshes, spec.mesh_units)
     out_dir = Path(out_dir)
     prepare_output_dir(out_dir, overwrite)
+    _write_models_and_camera(out_dir, models, spec)
+    targets = _render_scenes(out_dir, models, spec, workers, progress)
+    _write_summary(out_dir, models, spec, targets)
+    return out_dir
 
+
+def _write_models_and_camera(out_dir: Path, models: list[ObjectModel], spec: SynthSpec) -> None:
     from cov2pose.data.synthetic.bop_writer import dump_json, write_models
 
     write_models(out_dir, models)
+    K = spec.K
     fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
-    camera = {"cx": cx, "cy": cy, "depth_scale": 0.1, "fx": fx, "fy": fy, "height": height, "width": width}
+    camera = {
+        "cx": cx,
+        "cy": cy,
+        "depth_scale": 0.1,
+        "fx": fx,
+        "fy": fy,
+        "height": spec.height,
+        "width": spec.width,
+    }
     dump_json(out_dir / "camera.json", camera, one_line_entries=False)
 
+
+def _scene_jobs(spec: SynthSpec) -> list[SceneJob]:
+    """Both splits cut into scenes of ``spec.images_per_scene`` images."""
     jobs = []
     for split, code in SPLITS:
-        count = n_train if code == 0 else n_test
-        for scene_id in range(math.ceil(count / images_per_scene)):
-            ids = tuple(range(scene_id * images_per_scene, min(count, (scene_id + 1) * images_per_scene)))
-            jobs.append(SceneJob(split, code, scene_id, ids))
+        count = spec.n_train if code == 0 else spec.n_test
+        size = spec.images_per_scene
+        for scene_id in range(math.ceil(count / size)):
+            jobs.append(
+                SceneJob(
+                    split, code, scene_id, tuple(range(scene_id * size, min(count, (scene_id + 1) * size)))
+                )
+            )
+    return jobs
+
+
+def _render_scenes(out_dir: Path, models, spec: SynthSpec, workers: int, progress: bool) -> list[dict]:
+    """Render every scene (in this process, or in ``workers`` spawned ones); returns the test targets."""
+    from tqdm.auto import tqdm
+
+    jobs = _scene_jobs(spec)
     for split, _ in SPLITS:
         (out_dir / split).mkdir(exist_ok=True)
-
-    state_args = (models, width, height, K, scene, seed, rgb_format, write_depth)
-    bar = tqdm(total=n_train + n_test, unit="img", desc="cov2pose synth", disable=not progress)
-    targets: list[dict] = []
+    bar = tqdm(total=spec.n_train + spec.n_test, unit="img", desc="cov2pose synth", disable=not progress)
     try:
-        if workers == 1:
-            state = SceneRenderer(*state_args)
-            try:
-                for job in jobs:
-                    targets += state.run_job(job, out_dir, on_image=lambda: bar.update(1))
-            finally:
-                state.close()
-        else:
-            targets = _run_pool(jobs, out_dir, state_args, min(workers, len(jobs)), bar)
+        if workers > 1:
+            return _run_pool(jobs, out_dir, (models, spec), min(workers, len(jobs)), bar)
+        renderer = SceneRenderer(models, spec)
+        try:
+            return [t for job in jobs for t in renderer.run_job(job, out_dir, on_image=lambda: bar.update(1))]
+        finally:
+            renderer.close()
     finally:
         bar.close()
 
-    targets.sort(key=lambda d: (d["scene_id"], d["im_id"], d["obj_id"]))
+
+def _write_summary(out_dir: Path, models: list[ObjectModel], spec: SynthSpec, targets: list[dict]) -> None:
+    """test_targets_bop19.json, preview.png and, last (it marks a complete dataset), dataset_info.json."""
+    from cov2pose.data.synthetic.bop_writer import dump_json
+
+    targets = sorted(targets, key=lambda d: (d["scene_id"], d["im_id"], d["obj_id"]))
     dump_json(out_dir / "test_targets_bop19.json", targets)
-    if preview:
+    if spec.preview:
         from cov2pose.data.synthetic.preview import write_preview
 
-        write_preview(out_dir, split="train_pbr" if n_train else "test")
+        write_preview(out_dir, split="train_pbr" if spec.n_train else "test")
     info = {
         "generator": "cov2pose.data.synthetic",
-        "seed": seed,
-        "width": width,
-        "height": height,
-        "cam_K": [float(x) for x in K.reshape(9)],
-        "n_train": n_train,
-        "n_test": n_test,
-        "images_per_scene": images_per_scene,
+        "seed": spec.seed,
+        "width": spec.width,
+        "height": spec.height,
+        "cam_K": [float(x) for x in spec.K.reshape(9)],
+        "n_train": spec.n_train,
+        "n_test": spec.n_test,
+        "images_per_scene": spec.images_per_scene,
         "objects": [{"obj_id": i, "name": m.name, "source": m.source} for i, m in enumerate(models, start=1)],
-        "scene": dataclasses.asdict(scene),
+        "scene": dataclasses.asdict(spec.scene),
     }
-    dump_json(out_dir / "dataset_info.json", info, one_line_entries=False)  # written last: marks completion
-    return out_dir
+    dump_json(out_dir / "dataset_info.json", info, one_line_entries=False)
 
 
 def _run_pool(jobs, out_dir, state_args, workers, bar) -> list[dict]:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import torch
 
+from cov2pose._typed_config import check_ints
 from cov2pose.models.heads.base import PoseHead, auto_spd_dims, check_spd_dims
 from cov2pose.models.heads.euclidean import CovarianceMLPHead, GlobalPoolMLPHead
 from cov2pose.models.heads.spd import EulerSPDHead, LogTangentHead, SPDPoseHead
@@ -67,37 +68,27 @@ def build_head(
     dtype: torch.dtype = torch.float32,
     cov_normalize: str | None = None,
     mlp_hidden: int = 256,
+    regularizer_weight: float = 1e-3,
 ) -> PoseHead:
     """Build head ``name`` for backbone features of ``feature_shape``: (C, h, w) for a CNN map, (T, D) for
-    ViT tokens. ``spd_dims=None`` picks sizes with :func:`auto_spd_dims`.
+    ViT tokens. ``spd_dims=None`` picks sizes with :func:`auto_spd_dims`; ``regularizer_weight`` is lambda of
+    the pose loss (eq. 10). Checks what depends on the features (N, map or tokens); :class:`ModelConfig`
+    checks the rest.
     """
     if name not in HEAD_NAMES:
         raise ValueError(f"unknown head {name!r}; choose one of: {', '.join(HEAD_NAMES)}")
     kind = "map" if len(feature_shape) == 3 else "tokens"
     if name == "gap_mlp":
         channels = feature_shape[0] if kind == "map" else feature_shape[-1]
-        return GlobalPoolMLPHead(channels, hidden=mlp_hidden, dtype=dtype)
-    needs = _SPD_HEADS[name][3] if name in _SPD_HEADS else "map"
-    if needs != kind:
-        got = "ViT tokens (B, T, D)" if kind == "tokens" else "a CNN feature map (B, C, h, w)"
-        fix = "use head 'token_spd' (or 'gap_mlp')" if kind == "tokens" else "use a ViT backbone"
-        raise ValueError(
-            f"head {name!r} needs {'tokens' if needs == 'tokens' else 'a feature map'}, "
-            f"but the backbone gives {got}: {fix}"
+        return GlobalPoolMLPHead(
+            channels, hidden=mlp_hidden, dtype=dtype, regularizer_weight=regularizer_weight
         )
-    if pool_to is not None:
-        if kind != "map" or name == "channel_spd":
-            raise ValueError(f"pool_to (spatial downsampling) does not apply to head {name!r}; use null")
-        if not (
-            isinstance(pool_to, (list, tuple))
-            and len(pool_to) == 2
-            and all(isinstance(s, int) and s >= 1 for s in pool_to)
-        ):
-            raise ValueError(f"pool_to: expected [h, w] with positive integers or null, got {pool_to!r}")
-        pool_to = tuple(pool_to)
+    pool_to = _check_fits_features(name, kind, pool_to)
     n = covariance_size(name, feature_shape, pool_to)
     if name == "mlp":
-        return CovarianceMLPHead(n, hidden=mlp_hidden, pool_to=pool_to, dtype=dtype)
+        return CovarianceMLPHead(
+            n, hidden=mlp_hidden, pool_to=pool_to, dtype=dtype, regularizer_weight=regularizer_weight
+        )
     cls, covariance, out_dim, _ = _SPD_HEADS[name]
     what = {
         "spatial": "h * w of the feature map" + (" after pool_to" if pool_to else ""),
@@ -111,5 +102,29 @@ def build_head(
         )
     dims = auto_spd_dims(n, out_dim) if spd_dims is None else check_spd_dims(spd_dims, n, out_dim, name, what)
     return cls(
-        dims, covariance=covariance, pool_to=pool_to, eps=reeig_eps, dtype=dtype, cov_normalize=cov_normalize
+        dims,
+        covariance=covariance,
+        pool_to=pool_to,
+        eps=reeig_eps,
+        dtype=dtype,
+        cov_normalize=cov_normalize,
+        regularizer_weight=regularizer_weight,
     )
+
+
+def _check_fits_features(name: str, kind: str, pool_to) -> tuple[int, int] | None:
+    """ValueError unless head ``name`` takes the backbone's ``kind`` of features ("map" or "tokens") and
+    ``pool_to`` (None or (h, w)) applies to it; returns ``pool_to`` as a tuple."""
+    needs = _SPD_HEADS[name][3] if name in _SPD_HEADS else "map"
+    if needs != kind:
+        got = "ViT tokens (B, T, D)" if kind == "tokens" else "a CNN feature map (B, C, h, w)"
+        fix = "use head 'token_spd' (or 'gap_mlp')" if kind == "tokens" else "use a ViT backbone"
+        raise ValueError(
+            f"head {name!r} needs {'tokens' if needs == 'tokens' else 'a feature map'}, "
+            f"but the backbone gives {got}: {fix}"
+        )
+    if pool_to is None:
+        return None
+    if kind != "map" or name == "channel_spd":
+        raise ValueError(f"pool_to (spatial downsampling) does not apply to head {name!r}; use null")
+    return check_ints("pool_to", pool_to, 2, what="[h, w], positive integers, or null")

@@ -21,6 +21,7 @@ from contextlib import AbstractContextManager
 import torch
 from torch import Tensor, nn
 
+from cov2pose._typed_config import check_ints
 from cov2pose.pose import pose_loss, rotation_from_6d
 
 OUTPUT_DTYPE = torch.float32
@@ -51,13 +52,10 @@ def auto_spd_dims(n: int, out_dim: int = 4, n_layers: int = 4) -> list[int]:
 
 def check_spd_dims(dims, n: int, out_dim: int, head: str, what: str) -> list[int]:
     """Validate user-given SPD head sizes: integers, non-increasing, first == n, last == out_dim."""
-    if (
-        not isinstance(dims, (list, tuple))
-        or len(dims) < 2
-        or not all(isinstance(d, int) and not isinstance(d, bool) and d >= 1 for d in dims)
-    ):
-        raise ValueError(f"spd_dims: expected a list of at least 2 positive integers, got {dims!r}")
-    dims = list(dims)
+    expected = "a list of at least 2 positive integers"
+    dims = list(check_ints("spd_dims", dims, what=expected))
+    if len(dims) < 2:
+        raise ValueError(f"spd_dims={dims!r}: expected {expected}")
     if dims[0] != n:
         raise ValueError(
             f"spd_dims: the first size must equal the covariance size N = {n} ({what}), got {dims!r}; "
