@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
+import timing
 import torch
 
 from cov2pose.models import build_head, create_backbone
@@ -29,19 +29,12 @@ from cov2pose.spd import reeig
 PAPER_A100 = {8: (0.38, 7.8), 17: (0.50, 23.8), 25: (0.61, 68.6)}  # H: (CovPool ms, SPD head ms), suppl. E
 
 
-CLOCK = time.perf_counter
+CLOCK = time.perf_counter  # set from --clock in main()
 
 
 def best_time(fn, repeats: int, warmup: int = 1) -> float:
     """Best of ``repeats`` timings after ``warmup`` calls."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = CLOCK()
-        fn()
-        times.append(CLOCK() - t0)
-    return float(np.min(times))
+    return timing.best_time(fn, repeats, CLOCK, warmup)
 
 
 def spdnet_always_eigh(head, x: torch.Tensor) -> torch.Tensor:
@@ -132,12 +125,10 @@ def supplementary_table(quick: bool) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall")
+    timing.add_clock_arguments(parser)
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
     global CLOCK
-    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
+    CLOCK = timing.clock_from(args)
     print(f"clock: {args.clock}, {args.threads} threads, best of N repetitions")
     t0 = time.perf_counter()
     latency_table(args.quick)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import timing
 import torch
 
 from cov2pose.models import create_backbone
@@ -21,28 +22,21 @@ CASES = [
 ]
 
 
-CLOCK = time.perf_counter
+CLOCK = time.perf_counter  # set from --clock in main()
 
 
 def best_of(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = CLOCK()
-        fn()
-        best = min(best, CLOCK() - t0)
-    return best
+    return timing.best_time(fn, repeats, CLOCK)
 
 
 @torch.no_grad()
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall")
+    timing.add_clock_arguments(parser)
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
     global CLOCK
-    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
+    CLOCK = timing.clock_from(args)
     print(f"clock: {args.clock}, {args.threads} threads")
     repeats = 2 if args.quick else 3
     print(

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 from collections.abc import Callable
 
 import torch
+from timing import CLOCKS
 from torch import Tensor, nn
 
 from cov2pose.spd import SPDNet, spatial_covariance
@@ -49,9 +49,6 @@ def forward_backward(net: nn.Module, x: Tensor, upstream: Tensor) -> list[Tensor
     net.zero_grad(set_to_none=True)
     (net(x) * upstream).sum().backward()
     return [x.grad] + [p.grad for p in net.parameters()]
-
-
-CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 
 
 def median_ms(fns: dict[str, Callable[[], object]], reps: int, warmup: int, clock: str) -> dict[str, float]:

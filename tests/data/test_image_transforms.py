@@ -9,7 +9,6 @@ from cov2pose.data.transforms import (
     IMAGENET_STD,
     PhotometricAugmentation,
     PoseTransform,
-    build_transform,
     image_to_tensor,
     resize_image,
     scale_intrinsics,
@@ -106,8 +105,8 @@ def test_blur_and_noise_keep_the_object_where_it_was():
 
 def test_train_transform_differs_from_eval_but_has_the_same_shape():
     image = np.random.default_rng(1).integers(0, 256, (24, 32, 3), dtype=np.uint8)
-    train = build_transform(16, train=True, seed=0)(_sample(image))["image"]
-    evaluation = build_transform(16, train=False)(_sample(image))["image"]
+    train = PoseTransform(16, PhotometricAugmentation(seed=0))(_sample(image))["image"]
+    evaluation = PoseTransform(16)(_sample(image))["image"]
     assert train.shape == evaluation.shape == (3, 16, 16) and not torch.equal(train, evaluation)
 
 

@@ -14,11 +14,8 @@ from cov2pose.pose import (
     rotation_from_axis_angle,
 )
 
-DTYPES = [torch.float32, torch.float64]
-
-
-def tol(dtype):
-    return 1e-5 if dtype == torch.float32 else 1e-12
+# absolute tolerance of a result of unit size, per dtype
+TOL = {torch.float32: 1e-5, torch.float64: 1e-12}
 
 
 def random_pose(n, seed, dtype, t_scale=1.0):
@@ -28,7 +25,6 @@ def random_pose(n, seed, dtype, t_scale=1.0):
     return R, t
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_encode_matches_eq9_layout_entry_by_entry(dtype):
     R, t = random_pose(6, 0, dtype)
     S = encode_pose(R, t)
@@ -46,10 +42,9 @@ def test_encode_matches_eq9_layout_entry_by_entry(dtype):
                 [u[2], v[1], v[2], np.exp(-(tx + ty + tz))],
             ]
         )
-        np.testing.assert_allclose(L, expected, atol=100 * tol(dtype))
+        np.testing.assert_allclose(L, expected, atol=100 * TOL[dtype])
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_encoded_matrix_is_spd_with_unit_determinant(dtype):
     R, t = random_pose(20, 1, dtype)
     S = encode_pose(R, t)
@@ -62,7 +57,6 @@ def test_encoded_matrix_is_spd_with_unit_determinant(dtype):
     )
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_encode_decode_round_trip_with_batch_dims(dtype):
     R, t = random_pose(12, 2, dtype)
     R, t = R.reshape(3, 4, 3, 3), t.reshape(3, 4, 3)
@@ -74,7 +68,6 @@ def test_encode_decode_round_trip_with_batch_dims(dtype):
     torch.testing.assert_close(v, R[..., :, 1], atol=atol, rtol=0)
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_decoded_rotation_is_in_so3_for_any_spd_matrix(dtype):
     g = torch.Generator().manual_seed(3)
     A = torch.randn(30, 4, 6, generator=g, dtype=torch.float64)

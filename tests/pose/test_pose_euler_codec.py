@@ -15,11 +15,8 @@ from cov2pose.pose import (
     wrap_angles,
 )
 
-DTYPES = [torch.float32, torch.float64]
-
-
-def tol(dtype):
-    return 2e-5 if dtype == torch.float32 else 1e-11
+# absolute tolerance of a result of unit size, per dtype
+TOL = {torch.float32: 2e-5, torch.float64: 1e-11}
 
 
 def angles_away_from_gimbal_lock(n, seed):
@@ -30,20 +27,18 @@ def angles_away_from_gimbal_lock(n, seed):
     return np.stack([roll, pitch, yaw], axis=1)
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_convention_is_extrinsic_xyz_like_scipy(dtype):
     angles = angles_away_from_gimbal_lock(30, 0)
     expected = Rotation.from_euler("xyz", angles).as_matrix()  # lower case = extrinsic
     R = euler_to_rotation(torch.as_tensor(angles, dtype=dtype))
-    torch.testing.assert_close(R, torch.as_tensor(expected, dtype=dtype), atol=tol(dtype), rtol=0)
+    torch.testing.assert_close(R, torch.as_tensor(expected, dtype=dtype), atol=TOL[dtype], rtol=0)
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_rotation_to_euler_inverts_and_matches_scipy(dtype):
     angles = angles_away_from_gimbal_lock(30, 1)
     R = torch.as_tensor(Rotation.from_euler("xyz", angles).as_matrix(), dtype=dtype)
     got = rotation_to_euler(R)
-    torch.testing.assert_close(got, torch.as_tensor(angles, dtype=dtype), atol=100 * tol(dtype), rtol=0)
+    torch.testing.assert_close(got, torch.as_tensor(angles, dtype=dtype), atol=100 * TOL[dtype], rtol=0)
 
 
 @pytest.mark.parametrize("pitch", [math.pi / 2, -math.pi / 2])
@@ -67,7 +62,6 @@ def test_wrap_angles_ranges():
         wrap_angles(a, "degrees")
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("angle_range", ["0..2pi", "-pi..pi"])
 def test_euler_encode_decode_round_trip(dtype, angle_range):
     angles = angles_away_from_gimbal_lock(25, 2)
@@ -77,10 +71,10 @@ def test_euler_encode_decode_round_trip(dtype, angle_range):
     assert S.shape == (25, 3, 3)
     assert bool((torch.linalg.eigvalsh(S.double()) > 0).all())
     R_dec, t_dec, ang = decode_pose_euler(S)
-    torch.testing.assert_close(R_dec, R, atol=100 * tol(dtype), rtol=0)
-    torch.testing.assert_close(t_dec, t, atol=100 * tol(dtype), rtol=0)
+    torch.testing.assert_close(R_dec, R, atol=100 * TOL[dtype], rtol=0)
+    torch.testing.assert_close(t_dec, t, atol=100 * TOL[dtype], rtol=0)
     expected_angles = wrap_angles(torch.as_tensor(angles, dtype=dtype), angle_range)
-    torch.testing.assert_close(ang, expected_angles, atol=100 * tol(dtype), rtol=0)
+    torch.testing.assert_close(ang, expected_angles, atol=100 * TOL[dtype], rtol=0)
 
 
 def test_euler_layout_matches_supplementary_c():

@@ -7,7 +7,6 @@ from scipy.linalg import logm
 from scipy.spatial.transform import Rotation
 
 from cov2pose.pose import (
-    PoseLoss,
     decode_pose,
     encode_pose,
     log_tangent_loss,
@@ -16,8 +15,6 @@ from cov2pose.pose import (
     random_rotation,
     rotation_from_6d,
 )
-
-DTYPES = [torch.float32, torch.float64]
 
 
 def predictions(n, seed, dtype):
@@ -31,7 +28,6 @@ def predictions(n, seed, dtype):
     return [x.to(dtype) for x in (R, t, u, v, R_gt, t_gt)]
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_pose_loss_parts_equal_independent_computations(dtype):
     R, t, u, v, R_gt, t_gt = predictions(10, 0, dtype)
     out = pose_loss(R, t, u, v, R_gt, t_gt, weight=0.25)
@@ -52,13 +48,10 @@ def test_pose_loss_parts_equal_independent_computations(dtype):
     assert all(v.ndim == 0 and v.dtype == dtype for v in out.values())
 
 
-def test_default_weight_is_paper_lambda_and_module_wrapper_agrees():
+def test_default_weight_is_paper_lambda():
     R, t, u, v, R_gt, t_gt = predictions(4, 1, torch.float64)
     out = pose_loss(R, t, u, v, R_gt, t_gt)
     torch.testing.assert_close(out["loss"], out["rotation"] + out["translation"] + 1e-3 * out["regularizer"])
-    mod = PoseLoss(weight=1e-3)
-    for k, val in mod(R, t, u, v, R_gt, t_gt).items():
-        torch.testing.assert_close(val, out[k])
 
 
 def test_regularizer_zero_for_orthonormal_and_closed_form_otherwise():
@@ -74,7 +67,6 @@ def test_regularizer_zero_for_orthonormal_and_closed_form_otherwise():
     )
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_pose_loss_gradients_finite_at_zero_error_through_the_decoder(dtype):
     g = torch.Generator().manual_seed(3)
     R_gt = random_rotation(5, generator=g, dtype=dtype)
@@ -117,16 +109,6 @@ def test_translation_loss_gradient_is_unit_direction():
     torch.testing.assert_close(t.grad, torch.tensor([[0.6, 0.8, 0.0]], dtype=torch.float64))
 
 
-def _spd_logeig_available():
-    try:
-        from cov2pose.spd import logeig  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-@pytest.mark.skipif(not _spd_logeig_available(), reason="cov2pose.spd.logeig not built yet")
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_log_tangent_loss_matches_scipy_logm(dtype):
     g = torch.Generator().manual_seed(7)
     R, t, *_ = predictions(4, 8, torch.float64)
@@ -141,7 +123,6 @@ def test_log_tangent_loss_matches_scipy_logm(dtype):
     torch.testing.assert_close(log_tangent_loss(Z_gt, Z_gt), torch.tensor(0.0, dtype=torch.float64))
 
 
-@pytest.mark.skipif(not _spd_logeig_available(), reason="cov2pose.spd.logeig not built yet")
 def test_log_tangent_loss_gradient_finite_at_zero_error_and_bad_shape():
     Z = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1).requires_grad_(True)
     log_tangent_loss(Z, torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)).backward()

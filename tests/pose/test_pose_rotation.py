@@ -18,11 +18,8 @@ from cov2pose.pose import (
     rotation_to_quaternion,
 )
 
-DTYPES = [torch.float32, torch.float64]
-
-
-def tol(dtype):
-    return 1e-5 if dtype == torch.float32 else 1e-11
+# absolute tolerance of a result of unit size, per dtype
+TOL = {torch.float32: 1e-5, torch.float64: 1e-11}
 
 
 def scipy_rotations(n, seed):
@@ -37,24 +34,22 @@ def assert_in_so3(R, atol):
     )
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_rotation_from_6d_recovers_rotation_from_its_columns(dtype):
     R = torch.as_tensor(scipy_rotations(50, 0).as_matrix(), dtype=dtype)
     u, v = rotation_to_6d(R)
-    torch.testing.assert_close(rotation_from_6d(u, v), R, atol=tol(dtype), rtol=0)
+    torch.testing.assert_close(rotation_from_6d(u, v), R, atol=TOL[dtype], rtol=0)
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_rotation_from_6d_gives_so3_for_arbitrary_vectors_and_batch_dims(dtype):
     g = torch.Generator().manual_seed(1)
     u = 3 * torch.randn(4, 5, 3, generator=g, dtype=dtype)
     v = 3 * torch.randn(4, 5, 3, generator=g, dtype=dtype)
     R = rotation_from_6d(u, v)
     assert R.shape == (4, 5, 3, 3)
-    assert_in_so3(R, 10 * tol(dtype))
+    assert_in_so3(R, 10 * TOL[dtype])
     # Gram-Schmidt semantics: first column along u, second in span(u, v) on v's side
     b1 = u / u.norm(dim=-1, keepdim=True)
-    torch.testing.assert_close(R[..., 0], b1, atol=10 * tol(dtype), rtol=0)
+    torch.testing.assert_close(R[..., 0], b1, atol=10 * TOL[dtype], rtol=0)
     assert bool(((R[..., 1] * v).sum(-1) > 0).all())
     n = torch.linalg.cross(u, v, dim=-1)
     torch.testing.assert_close((R[..., 1] * n).sum(-1), torch.zeros(4, 5, dtype=dtype), atol=1e-4, rtol=0)
@@ -75,17 +70,15 @@ def test_rotation_from_6d_gradcheck():
     assert torch.autograd.gradcheck(rotation_from_6d, (u, v))
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_quaternion_to_rotation_matches_scipy(dtype):
     rot = scipy_rotations(40, 3)
     q_xyzw = rot.as_quat()
     q = torch.as_tensor(np.concatenate([q_xyzw[:, 3:], q_xyzw[:, :3]], axis=1), dtype=dtype)
     expected = torch.as_tensor(rot.as_matrix(), dtype=dtype)
-    torch.testing.assert_close(quaternion_to_rotation(q), expected, atol=tol(dtype), rtol=0)
-    torch.testing.assert_close(quaternion_to_rotation(2.5 * q), expected, atol=tol(dtype), rtol=0)
+    torch.testing.assert_close(quaternion_to_rotation(q), expected, atol=TOL[dtype], rtol=0)
+    torch.testing.assert_close(quaternion_to_rotation(2.5 * q), expected, atol=TOL[dtype], rtol=0)
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_rotation_to_quaternion_round_trip_including_half_turns(dtype):
     rot = scipy_rotations(40, 4)
     half_turns = Rotation.from_rotvec(math.pi * np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [0.6, 0.8, 0]]))
@@ -93,24 +86,23 @@ def test_rotation_to_quaternion_round_trip_including_half_turns(dtype):
     all_rot = Rotation.concatenate([rot, half_turns, near_half, Rotation.identity(1)])
     R = torch.as_tensor(all_rot.as_matrix(), dtype=dtype)
     q = rotation_to_quaternion(R)
-    torch.testing.assert_close(q.norm(dim=-1), torch.ones(len(R), dtype=dtype), atol=tol(dtype), rtol=0)
+    torch.testing.assert_close(q.norm(dim=-1), torch.ones(len(R), dtype=dtype), atol=TOL[dtype], rtol=0)
     assert bool((q[:, 0] >= 0).all())
-    torch.testing.assert_close(quaternion_to_rotation(q), R, atol=10 * tol(dtype), rtol=0)
+    torch.testing.assert_close(quaternion_to_rotation(q), R, atol=10 * TOL[dtype], rtol=0)
     # same rotation as scipy's quaternion up to sign
     ref = all_rot.as_quat()
     ref = torch.as_tensor(np.concatenate([ref[:, 3:], ref[:, :3]], axis=1), dtype=dtype)
     torch.testing.assert_close(
-        (q * ref).sum(-1).abs(), torch.ones(len(R), dtype=dtype), atol=tol(dtype), rtol=0
+        (q * ref).sum(-1).abs(), torch.ones(len(R), dtype=dtype), atol=TOL[dtype], rtol=0
     )
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_axis_angle_round_trip_and_scipy(dtype):
     rot = scipy_rotations(30, 5)
     rotvec = torch.as_tensor(rot.as_rotvec(), dtype=dtype)
     R = rotation_from_axis_angle(rotvec)
-    torch.testing.assert_close(R, torch.as_tensor(rot.as_matrix(), dtype=dtype), atol=tol(dtype), rtol=0)
-    torch.testing.assert_close(rotation_to_axis_angle(R), rotvec, atol=100 * tol(dtype), rtol=0)
+    torch.testing.assert_close(R, torch.as_tensor(rot.as_matrix(), dtype=dtype), atol=TOL[dtype], rtol=0)
+    torch.testing.assert_close(rotation_to_axis_angle(R), rotvec, atol=100 * TOL[dtype], rtol=0)
 
 
 def test_axis_angle_gradient_finite_at_zero():
@@ -128,7 +120,6 @@ def test_random_rotation_in_so3():
     assert_in_so3(R, 1e-12)
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("angle", [0.0, 1e-6, 0.3, 1.0, 2.0, 3.0, math.pi - 1e-6, math.pi])
 def test_geodesic_distance_closed_form_rotation_about_axis(dtype, angle):
     g = torch.Generator().manual_seed(6)

@@ -15,8 +15,6 @@ from cov2pose.pose import (
     symmetric_rotation_loss,
 )
 
-DTYPES = [torch.float32, torch.float64]
-
 
 def box_points(dtype):
     """Corners and face centres of a 2x4x6 box: symmetric under 180 degree turns about x, y, z."""
@@ -43,7 +41,6 @@ def brute_force_add(R, t, R_gt, t_gt, pts, symmetric):
     return float(np.mean(vals))
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("symmetric", [False, True])
 def test_add_distances_against_brute_force(dtype, symmetric):
     g = torch.Generator().manual_seed(0)
@@ -79,7 +76,6 @@ def test_add_distances_per_sample_points_and_finite_gradient_at_zero():
         assert torch.isfinite(R.grad).all() and torch.isfinite(t.grad).all()
 
 
-@pytest.mark.parametrize("dtype", DTYPES)
 def test_symmetric_rotation_loss_against_brute_force(dtype):
     g = torch.Generator().manual_seed(3)
     R = random_rotation(6, generator=g, dtype=dtype)

@@ -153,11 +153,9 @@ def plot_alignment(result: dict, path: str | Path, title: str = "Pose-representa
     """Figure 1 as a PNG: per pose-distance bin, the Log-Euclidean distance between spatial covariances
     (red) and the cosine / Euclidean distances between flattened features (blue), each divided by its mean
     over the bins so that their growth is comparable on one axis (the raw values are in the legend)."""
-    import matplotlib
+    from cov2pose.viz.curves import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     x = np.asarray(result["centers"])
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
     styles = {
@@ -180,12 +178,7 @@ def plot_alignment(result: dict, path: str | Path, title: str = "Pose-representa
     ax.set_ylabel("mean distance in the bin / mean over bins")
     ax.legend(loc="upper left", fontsize=7.5)
     ax.set_title(f"{title} ({result.get('n_images', '?')} images)", fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def features_and_poses(backbone, dataset, batch_size: int = 8, max_images: int | None = None, progress=True):

@@ -13,23 +13,20 @@ from __future__ import annotations
 
 from cov2pose._lazy import lazy_exports
 
-_LAZY = {
-    "BOPObjectDataset": "cov2pose.data.bop",
-    "train_val_split": "cov2pose.data.bop",
-    "train_val_indices": "cov2pose.data.bop",
-    "load_models_info": "cov2pose.data.bop",
-    "load_model_points": "cov2pose.data.bop",
-    "write_results_csv": "cov2pose.data.results",
-    "read_results_csv": "cov2pose.data.results",
-    "paper_splits": "cov2pose.data.splits",
-    "CambridgeLandmarksDataset": "cov2pose.data.cambridge",
-    "SpeedPlusDataset": "cov2pose.data.speedplus",
-    "PoseTransform": "cov2pose.data.transforms",
-    "PhotometricAugmentation": "cov2pose.data.transforms",
-    "collate_samples": "cov2pose.data.transforms",
-}
-
-__all__ = sorted(_LAZY)
-
-
-__getattr__, __dir__ = lazy_exports(__name__, _LAZY)
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        ".bop": (
+            "BOPObjectDataset",
+            "train_val_split",
+            "train_val_indices",
+            "load_models_info",
+            "load_model_points",
+        ),
+        ".results": ("write_results_csv", "read_results_csv"),
+        ".splits": ("paper_splits",),
+        ".cambridge": ("CambridgeLandmarksDataset",),
+        ".speedplus": ("SpeedPlusDataset",),
+        ".transforms": ("PoseTransform", "PhotometricAugmentation", "collate_samples"),
+    },
+)

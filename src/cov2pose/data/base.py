@@ -1,6 +1,6 @@
 """What every cov2pose Dataset shares: lazy image reading, the sample dict, skipping unreadable images.
 
-Sample layout (see the project's shared contract)::
+The sample dict every dataset returns::
 
     image       uint8 (H0, W0, 3) numpy array, or what the transform makes of it (float32 tensor (3, H, W))
     R, t, K     float32 (3, 3), (3,), (3, 3); K is the intrinsics of the ORIGINAL image
@@ -86,10 +86,27 @@ class PoseSampleDataset(Dataset):
         return len(self._records)
 
     def _record_path(self, record) -> str:
-        raise NotImplementedError
+        return str(record.image_path)
 
     def _load(self, record) -> dict:
         raise NotImplementedError
+
+    def _keep_listed(self, records, listed_in: str, root: Path, split: str) -> None:
+        """Keep the records whose image exists: a missing one raises FileNotFoundError naming the file and
+        ``listed_in`` (with ``skip_bad`` it is counted instead, and unreadable images are dropped too); a
+        split left without images raises ValueError."""
+        for record in records:
+            path = self._record_path(record)
+            if Path(path).is_file():
+                self._records.append(record)
+            elif self.skip_bad:
+                self.skipped_paths.append(path)
+            else:
+                raise FileNotFoundError(f"{path}: image not found; listed in {listed_in}")
+        if self.skip_bad:
+            self._drop_unreadable()
+        if not self._records:
+            raise ValueError(f"{root}: no readable image in split {split!r} (skipped {self.num_skipped})")
 
     def _drop_unreadable(self) -> None:
         """Header-check every distinct image once and drop the records of those that fail."""
@@ -125,6 +142,12 @@ class PoseSampleDataset(Dataset):
         raise ImageReadError(f"none of the {n} images of this dataset could be read (skip_bad=True)")
 
 
+def number_in_name(path: str | Path) -> int:
+    """The digits of a file name's stem as a number (``frame00042.png`` -> 42), 0 when it has none."""
+    digits = "".join(ch for ch in Path(path).stem if ch.isdigit())
+    return int(digits) if digits else 0
+
+
 def pose_sample(
     image: np.ndarray,
     R: np.ndarray,
@@ -137,7 +160,7 @@ def pose_sample(
     image_path: str | Path,
     **extra,
 ) -> dict:
-    """Assemble the shared sample dict with the contract's dtypes."""
+    """Assemble the sample dict (see the module docstring) with its dtypes."""
     sample = {
         "image": image,
         "R": np.asarray(R, dtype=np.float32).reshape(3, 3),

@@ -117,9 +117,6 @@ class BOPObjectDataset(PoseSampleDataset):
                 records.append(_Record(scene, inst, path))
         return records
 
-    def _record_path(self, record: _Record) -> str:
-        return str(record.image_path)
-
     def _load(self, record: _Record) -> dict:
         image = read_rgb(record.image_path)
         mask_path = record.scene.mask_visib_path(record.instance.im_id, record.instance.gt_id)

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from cov2pose.data.base import PoseSampleDataset, pose_sample, read_rgb
+from cov2pose.data.base import PoseSampleDataset, number_in_name, pose_sample, read_rgb
 
 HEADER_LINES = 3
 
@@ -98,30 +98,13 @@ class CambridgeLandmarksDataset(PoseSampleDataset):
             if self.K.shape != (3, 3) or not np.all(np.isfinite(self.K)):
                 raise ValueError(f"intrinsics: expected a finite (3, 3) matrix, got shape {self.K.shape}")
         records = read_cambridge_split(self.root / f"dataset_{split}.txt")
-        for r in records:
-            if r.image_path.is_file():
-                self._records.append(r)
-            elif skip_bad:
-                self.skipped_paths.append(str(r.image_path))
-            else:
-                raise FileNotFoundError(f"{r.image_path}: image not found; listed in dataset_{split}.txt")
-        if skip_bad:
-            self._drop_unreadable()
-        if not self._records:
-            raise ValueError(
-                f"{self.root}: no readable image in split {split!r} (skipped {self.num_skipped})"
-            )
-
-    def _record_path(self, record: CameraRecord) -> str:
-        return str(record.image_path)
+        self._keep_listed(records, f"dataset_{split}.txt", self.root, split)
 
     def _load(self, record: CameraRecord) -> dict:
         image = read_rgb(record.image_path)
         R = Rotation.from_quat(record.quaternion, scalar_first=True).as_matrix()
         seq = record.image_path.parent.name
         scene_id = int(seq[3:]) if seq.startswith("seq") and seq[3:].isdigit() else 0
-        stem = record.image_path.stem
-        digits = "".join(ch for ch in stem if ch.isdigit())
         return pose_sample(
             image,
             R,
@@ -129,7 +112,7 @@ class CambridgeLandmarksDataset(PoseSampleDataset):
             self.K,
             None,
             scene_id=scene_id,
-            im_id=int(digits) if digits else 0,
+            im_id=number_in_name(record.image_path),
             obj_id=0,
             image_path=record.image_path,
             q=record.quaternion.astype(np.float32),

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from cov2pose.data.base import PoseSampleDataset, pose_sample, read_rgb
+from cov2pose.data.base import PoseSampleDataset, number_in_name, pose_sample, read_rgb
 from cov2pose.data.bop_io import load_json
 
 SPLITS = {
@@ -107,26 +107,11 @@ class SpeedPlusDataset(PoseSampleDataset):
         self.split = split
         self.K, self.dist_coeffs = load_speedplus_camera(self.root)
         domain, label_file = SPLITS[split]
-        for r in read_speedplus_labels(self.root / domain / label_file, self.root / domain / "images"):
-            if r.image_path.is_file():
-                self._records.append(r)
-            elif skip_bad:
-                self.skipped_paths.append(str(r.image_path))
-            else:
-                raise FileNotFoundError(f"{r.image_path}: image not found; listed in {domain}/{label_file}")
-        if skip_bad:
-            self._drop_unreadable()
-        if not self._records:
-            raise ValueError(
-                f"{self.root}: no readable image in split {split!r} (skipped {self.num_skipped})"
-            )
-
-    def _record_path(self, record: SpeedRecord) -> str:
-        return str(record.image_path)
+        records = read_speedplus_labels(self.root / domain / label_file, self.root / domain / "images")
+        self._keep_listed(records, f"{domain}/{label_file}", self.root, split)
 
     def _load(self, record: SpeedRecord) -> dict:
         image = read_rgb(record.image_path)
-        digits = "".join(ch for ch in record.image_path.stem if ch.isdigit())
         return pose_sample(
             image,
             Rotation.from_quat(record.q, scalar_first=True).as_matrix(),
@@ -134,7 +119,7 @@ class SpeedPlusDataset(PoseSampleDataset):
             self.K,
             None,
             scene_id=0,
-            im_id=int(digits) if digits else 0,
+            im_id=number_in_name(record.image_path),
             obj_id=1,
             image_path=record.image_path,
             q=record.q.astype(np.float32),

@@ -203,11 +203,6 @@ class PoseTransform:
         return out
 
 
-def build_transform(input_size: tuple[int, int] | int, train: bool, seed: int | None = None) -> PoseTransform:
-    """The default pipeline: resize + ImageNet normalisation, with photometric augmentation when ``train``."""
-    return PoseTransform(input_size, PhotometricAugmentation(seed=seed) if train else None)
-
-
 def collate_samples(batch: Sequence[dict]) -> dict:
     """Collate sample dicts: image/R/t/K (and other equal-shape arrays) stacked into tensors, ints into a
     LongTensor, floats into a tensor, everything else (masks of varying size or None, paths, sizes) into

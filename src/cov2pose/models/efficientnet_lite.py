@@ -5,7 +5,7 @@ real ImageNet weights for EfficientNet-Lite0 as a ``.pth`` file with lukemelas/E
 (``_conv_stem.weight``, ``_blocks.3._expand_conv.weight``...). This module renames those keys into timm's
 ``tf_efficientnet_lite0`` layout (``conv_stem.weight``, ``blocks.2.0.conv_pw.weight``...). Both are the same
 network: TensorFlow "same" padding, ReLU6, BatchNorm eps 1e-3, no squeeze-excitation, so only names change.
-``tests/models/test_efficientnet_lite.py`` proves it: both models give the same logits on the same input.
+``tests/models/test_models_efficientnet_lite.py`` proves it: both give the same logits on the same input.
 
 Input normalisation: mean = std = 0.5 per channel (:data:`LITE0_MEAN`, :data:`LITE0_STD`), the convention
 of the TensorFlow Lite checkpoints and of timm's ``tf_efficientnet_lite0`` config. On matplotlib's bundled

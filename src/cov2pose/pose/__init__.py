@@ -14,7 +14,7 @@ from .euler_codec import (
     rotation_to_euler,
     wrap_angles,
 )
-from .losses import PoseLoss, log_tangent_loss, orthonormality_regularizer, pose_loss, translation_error
+from .losses import log_tangent_loss, orthonormality_regularizer, pose_loss, translation_error
 from .normalize import TranslationNormalizer
 from .rotation import (
     geodesic_distance,
@@ -30,7 +30,6 @@ from .rotation import (
 from .symmetry import add_distances, symmetric_rotation_loss, transform_points
 
 __all__ = [
-    "PoseLoss",
     "TranslationNormalizer",
     "add_distances",
     "cholesky_factor_to_pose",

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import torch
-from torch import nn
+
+from cov2pose.spd import logeig
 
 from ._checks import check_trailing_shape
 from .rotation import geodesic_distance
@@ -64,20 +65,6 @@ def pose_loss(
     }
 
 
-class PoseLoss(nn.Module):
-    """Module wrapper of :func:`pose_loss` carrying the regulariser weight."""
-
-    def __init__(self, weight: float = 1e-3) -> None:
-        super().__init__()
-        self.weight = weight
-
-    def forward(self, R, t, u, v, R_gt, t_gt) -> dict[str, torch.Tensor]:  # noqa: D102
-        return pose_loss(R, t, u, v, R_gt, t_gt, weight=self.weight)
-
-    def extra_repr(self) -> str:
-        return f"weight={self.weight}"
-
-
 def log_tangent_loss(Z: torch.Tensor, Z_gt: torch.Tensor) -> torch.Tensor:
     """Ablation C: |LogEig(Z) - LogEig(Z_gt)|_F^2, mean over the batch.
 
@@ -88,10 +75,6 @@ def log_tangent_loss(Z: torch.Tensor, Z_gt: torch.Tensor) -> torch.Tensor:
     Returns:
         scalar tensor.
     """
-    try:  # lazy: cov2pose.spd is a sibling package and pose stays importable without it
-        from cov2pose.spd import logeig
-    except ImportError as err:  # pragma: no cover - only while spd is missing
-        raise ImportError("log_tangent_loss needs cov2pose.spd.logeig, which could not be imported") from err
     if Z.ndim < 2 or Z.shape[-1] != Z.shape[-2]:
         raise ValueError(f"Z: expected square SPD matrices (..., n, n), got {tuple(Z.shape)}")
     if Z_gt.shape[-2:] != Z.shape[-2:]:

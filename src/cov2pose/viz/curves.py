@@ -11,6 +11,28 @@ from pathlib import Path
 import numpy as np
 
 
+def pyplot():
+    """matplotlib.pyplot on the Agg backend: figures are written to files, no display is needed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: str | Path, dpi: float | None = None) -> Path:
+    """Lay out ``fig``, write it to ``path`` (its folder created) and close it; returns the path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def read_metrics_csv(path: str | Path) -> dict[str, list[tuple[int, float]]]:
     """Lightning CSVLogger ``metrics.csv`` as {metric: [(step, value), ...]} (empty cells skipped)."""
     path = Path(path)
@@ -32,11 +54,7 @@ def read_metrics_csv(path: str | Path) -> dict[str, list[tuple[int, float]]]:
 
 def plot_training_curves(metrics_csv: str | Path, out_png: str | Path, title: str | None = None) -> Path:
     """Loss parts, validation loss and ADD(-S), learning rates and ReEig lifted fractions over steps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     series = read_metrics_csv(metrics_csv)
     panels = [
         ("loss", [k for k in series if k.startswith("train/") and not k.endswith("_step")], "log"),
@@ -66,12 +84,7 @@ def plot_training_curves(metrics_csv: str | Path, out_png: str | Path, title: st
         ax.axis("off")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png, dpi=110)
 
 
 def plot_accuracy_curves(
@@ -85,11 +98,7 @@ def plot_accuracy_curves(
     ``relative_errors`` maps a label to ADD(-S) errors divided by the object diameter; the paper's metric is
     the curve's value at 0.1 (marked).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     thresholds = np.linspace(0.0, max_fraction, 301)
     fig, ax = plt.subplots(figsize=(5, 3.6))
     for label, errors in relative_errors.items():
@@ -105,9 +114,4 @@ def plot_accuracy_curves(
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png, dpi=110)

@@ -11,20 +11,19 @@ from __future__ import annotations
 
 from cov2pose._lazy import lazy_exports
 
-_EXPORTS = {
-    "generate_dataset": "cov2pose.data.synthetic.generator",
-    "resolve_objects": "cov2pose.data.synthetic.generator",
-    "SceneConfig": "cov2pose.data.synthetic.layout",
-    "SynthSpec": "cov2pose.data.synthetic.spec",
-    "DEFAULT_OBJECTS": "cov2pose.data.synthetic.objects",
-    "ObjectModel": "cov2pose.data.synthetic.objects",
-    "available_objects": "cov2pose.data.synthetic.objects",
-    "load_object_mesh": "cov2pose.data.synthetic.objects",
-    "load_mesh_file": "cov2pose.data.synthetic.objects",
-    "mesh_diameter": "cov2pose.data.synthetic.objects",
-}
-
-__all__ = sorted(_EXPORTS)
-
-
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        ".generator": ("generate_dataset", "resolve_objects"),
+        ".layout": ("SceneConfig",),
+        ".spec": ("SynthSpec",),
+        ".objects": (
+            "DEFAULT_OBJECTS",
+            "ObjectModel",
+            "available_objects",
+            "load_object_mesh",
+            "load_mesh_file",
+            "mesh_diameter",
+        ),
+    },
+)

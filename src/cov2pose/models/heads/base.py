@@ -30,6 +30,9 @@ OUTPUT_DTYPE = torch.float32
 def auto_spd_dims(n: int, out_dim: int = 4, n_layers: int = 4) -> list[int]:
     """SPD head sizes from ``n`` down to ``out_dim`` with at most ``n_layers`` BiMap layers.
 
+    The paper states the head's input (289 x 289), its output (4 x 4) and its depth (4 BiMap + ReEig
+    layers), not the sizes in between; this rule picks them, and the configs use it (``spd_dims: null``).
+
     Rule: the sizes fall geometrically, d_k = n * (out_dim / n) ** (k / n_layers), each intermediate size
     snapped to the nearest power of two (in log scale); sizes that are not strictly between the previous size
     and ``out_dim`` are dropped, so a small ``n`` gets fewer layers. Examples:
