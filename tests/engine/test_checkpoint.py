@@ -93,3 +93,40 @@ def test_broken_files_give_clear_errors(tmp_path):
     save_file({"w": torch.ones(1)}, str(tmp_path / "foreign.safetensors"))
     with pytest.raises(ValueError, match="without cov2pose metadata"):
         read_metadata(tmp_path / "foreign.safetensors")
+
+
+def test_best_export_follows_model_checkpoints_best_score_and_survives_resume(tmp_path):
+    from types import SimpleNamespace
+
+    from cov2pose.engine.training import SafeExport
+
+    net = torch.nn.Linear(2, 2)
+    module = SimpleNamespace(model=net, export_metadata=lambda: {"epoch": epoch})
+    checkpoints = SimpleNamespace(best_model_score=None)
+    export = SafeExport(tmp_path, checkpoints)
+
+    def validate(loss, best):
+        checkpoints.best_model_score = None if best is None else torch.tensor(best)
+        trainer = SimpleNamespace(callback_metrics={"val/loss": torch.tensor(loss)}, is_global_zero=True)
+        export.on_train_epoch_end(trainer, module)
+        return read_metadata(tmp_path / "best.safetensors")["epoch"], read_metadata(
+            tmp_path / "last.safetensors"
+        )
+
+    epoch = 0
+    assert validate(2.0, 2.0)[0] == 0
+    epoch = 1
+    assert validate(1.0, 1.0)[0] == 1  # a new best
+    epoch = 2
+    assert validate(1.0, 1.0)[0] == 1  # a tie is no new best: ModelCheckpoint kept epoch 1
+    epoch = 3
+    best, last = validate(float("nan"), 1.0)
+    assert best == 1 and last["epoch"] == 2  # a non-finite validation exports nothing
+    resumed = SafeExport(tmp_path, checkpoints)
+    resumed.load_state_dict(export.state_dict())
+    export = resumed
+    epoch = 4
+    assert validate(1.5, 1.0)[0] == 1  # after resuming, a worse epoch is not exported as best
+    legacy = SafeExport(tmp_path, checkpoints)
+    legacy.load_state_dict({"best_loss": 1.0})  # the state 0.1.0 wrote
+    assert legacy.exported_best == 1.0

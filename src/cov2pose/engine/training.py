@@ -16,6 +16,7 @@ Run layout (``trainer.out_dir``)::
 from __future__ import annotations
 
 import dataclasses
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -53,14 +54,16 @@ def object_run_dir(cfg: Config, obj_id: int) -> Path:
 # ------------------------------------------------------------------ callbacks
 class SafeExport(Checkpoint):
     """After each epoch's validation: ``last.safetensors``; ``best.safetensors`` when ``checkpoints`` (the
-    ModelCheckpoint that keeps ``best.ckpt``) has just taken this validation loss as its best.
+    ModelCheckpoint that keeps ``best.ckpt``) has taken a new best validation loss since the last export.
 
-    A :class:`Checkpoint`, so that Lightning runs it after the ModelCheckpoint listed before it.
+    A :class:`Checkpoint`, so that Lightning runs it after the ModelCheckpoint listed before it. Its state
+    (in every .ckpt) is the best score it exported, so that a resumed run does not export a worse model.
     """
 
     def __init__(self, run_dir: Path, checkpoints: ModelCheckpoint):
         self.run_dir = Path(run_dir)
         self.checkpoints = checkpoints
+        self.exported_best: float | None = None
 
     def on_train_epoch_end(self, trainer: pl.Trainer, module: PoseLitModule) -> None:
         loss = trainer.callback_metrics.get("val/loss")
@@ -69,8 +72,17 @@ class SafeExport(Checkpoint):
         meta = module.export_metadata()
         save_pose_model(self.run_dir / LAST_NAME, module.model, meta)
         best = self.checkpoints.best_model_score
-        if best is not None and float(best) == float(loss):
+        if best is not None and float(best) != self.exported_best:
             save_pose_model(self.run_dir / BEST_NAME, module.model, meta)
+            self.exported_best = float(best)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"exported_best": self.exported_best}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        # 0.1.0 stored the same number as "best_loss"
+        best = state_dict.get("exported_best", state_dict.get("best_loss"))
+        self.exported_best = None if best is None or not math.isfinite(best) else float(best)
 
 
 class FaultHandler(pl.Callback):
