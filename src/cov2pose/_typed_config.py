@@ -233,9 +233,12 @@ def check_ints(
     return tuple(value)
 
 
-def check_strs(key: str, value: Any, *, what: str = "a non-empty list of names") -> tuple[str, ...]:
+def check_strs(
+    key: str, value: Any, *, what: str | None = None, allow_empty: bool = False
+) -> tuple[str, ...]:
     if isinstance(value, str):
         value = [value]
-    if not isinstance(value, (list, tuple)) or not value or not all(isinstance(v, str) and v for v in value):
-        raise _fail(key, value, what)
+    ok = isinstance(value, (list, tuple)) and (bool(value) or allow_empty)
+    if not ok or not all(isinstance(v, str) and v for v in value):
+        raise _fail(key, value, what or ("a list of names" if allow_empty else "a non-empty list of names"))
     return tuple(value)

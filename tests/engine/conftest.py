@@ -46,6 +46,30 @@ def tiny_dataset(tmp_path_factory):
 
 
 @pytest.fixture
+def small_synth(tmp_path):
+    """Render a small BOP dataset of the named catalogue objects (12 training, 2 test images) under tmp_path."""
+    from cov2pose.data.synthetic import generate_dataset
+
+    def make(name: str, objects: list[str]):
+        root = tmp_path / name
+        generate_dataset(
+            root,
+            objects=objects,
+            n_train=12,
+            n_test=2,
+            width=128,
+            height=96,
+            occluders=0,
+            progress=False,
+            write_depth=False,
+            preview=False,
+        )
+        return root
+
+    return make
+
+
+@pytest.fixture
 def tiny_cfg(tiny_dataset, tmp_path):
     from cov2pose.engine.config import load_config
 

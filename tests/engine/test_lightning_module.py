@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import lightning.pytorch as pl
 import numpy as np
 import pytest
 import torch
@@ -132,3 +133,34 @@ def test_backbone_split_refuses_other_backbones_and_bad_counts(tiny_model):
         BackboneSplit(tiny_model.backbone, 9)
     with pytest.raises(ValueError, match="EfficientNet/MobileNet-style"):
         BackboneSplit(torch.nn.Linear(2, 2), 1)
+
+
+def test_warmup_cosine_factor_against_its_closed_form():
+    import math
+
+    from cov2pose.engine.lightning_module import warmup_cosine
+
+    factor = warmup_cosine(total_steps=101, warmup_fraction=0.1)  # 10 warm-up steps, 90 decay steps
+    assert factor(0) == pytest.approx(1 / 11) and factor(9) == pytest.approx(10 / 11)
+    assert factor(10) == pytest.approx(1.0)
+    for step in (10, 30, 55, 77, 100):
+        assert factor(step) == pytest.approx(0.5 * (1 + math.cos(math.pi * (step - 10) / 90)))
+    assert factor(100) == pytest.approx(0.0, abs=1e-12)
+    assert warmup_cosine(5, 0.0)(0) == 1.0
+
+
+def test_cosine_schedule_decays_both_learning_rates_to_zero_by_the_last_step(tiny_cfg):
+    from cov2pose.engine.training import train
+
+    seen = {}
+
+    class _Record(pl.Callback):
+        def on_train_batch_start(self, trainer, module, batch, batch_idx):
+            seen[trainer.global_step] = [g["lr"] for g in trainer.optimizers[0].param_groups]
+
+    cfg = tiny_cfg("optim.schedule=cosine", "optim.warmup_fraction=0.0", "trainer.max_epochs=2")
+    [result] = train(cfg, callbacks=[_Record()])
+    assert result.status == "finished"
+    first, last = seen[min(seen)], seen[max(seen)]
+    assert first == pytest.approx([cfg.optim.lr, cfg.optim.stiefel_lr])
+    assert max(last) < 0.1 * min(first)  # the last step runs close to zero

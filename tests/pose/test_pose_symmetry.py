@@ -12,6 +12,7 @@ from cov2pose.pose import (
     geodesic_distance,
     random_rotation,
     rotation_from_axis_angle,
+    symmetric_geodesic_distance,
     symmetric_rotation_loss,
 )
 
@@ -114,3 +115,39 @@ def test_symmetry_losses_bad_shapes():
         add_distances(R, t, R, t, torch.zeros(3)).mean()
     with pytest.raises(ValueError, match=r"\(\.\.\., 3\)"):
         add_distances(R, t, R, t, torch.zeros(5, 2)).mean()
+
+
+def _about_z(angles: torch.Tensor) -> torch.Tensor:
+    axes = torch.zeros(len(angles), 3, dtype=angles.dtype)
+    axes[:, 2] = angles
+    return rotation_from_axis_angle(axes)
+
+
+@pytest.mark.parametrize("with_flip", [False, True])
+def test_continuous_symmetry_error_is_the_minimum_over_all_turns_about_the_axis(with_flip):
+    """Against brute force: the smallest geodesic distance to R_gt Rz(theta) (S) over 7200 angles."""
+    torch.manual_seed(0)
+    R = random_rotation(16, dtype=torch.float64)
+    R_gt = random_rotation(16, dtype=torch.float64)
+    flip = rotation_from_axis_angle(torch.tensor([[math.pi, 0.0, 0.0]], dtype=torch.float64))
+    discrete = flip if with_flip else None
+    got = symmetric_geodesic_distance(R, R_gt, discrete, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))
+    turns = _about_z(torch.linspace(0, 2 * math.pi, 7201, dtype=torch.float64)[:-1])
+    group = torch.cat([turns, turns @ flip]) if with_flip else turns
+    brute = geodesic_distance(R[:, None], R_gt[:, None] @ group).min(dim=-1).values
+    assert (got <= brute + 1e-9).all()
+    torch.testing.assert_close(got, brute, rtol=0, atol=math.pi / 7200)  # half the angle step
+
+
+def test_continuous_symmetry_error_ignores_the_twist_and_has_a_finite_gradient(dtype):
+    R_gt = random_rotation(4, dtype=dtype)
+    R = (R_gt @ _about_z(torch.tensor([0.3, -2.0, 3.1, 0.0], dtype=dtype))).requires_grad_(True)
+    error = symmetric_geodesic_distance(R, R_gt, axis=torch.tensor([0.0, 0.0, 1.0], dtype=dtype))
+    torch.testing.assert_close(error, torch.zeros(4, dtype=dtype), rtol=0, atol=1e-3)
+    error.sum().backward()
+    assert torch.isfinite(R.grad).all()
+
+
+def test_without_symmetries_it_is_the_geodesic_distance(dtype):
+    R, R_gt = random_rotation(8, dtype=dtype), random_rotation(8, dtype=dtype)
+    torch.testing.assert_close(symmetric_geodesic_distance(R, R_gt), geodesic_distance(R, R_gt))

@@ -88,6 +88,10 @@ class PoseSampleDataset(Dataset):
     def _record_path(self, record) -> str:
         return str(record.image_path)
 
+    def image_paths(self) -> list[str]:
+        """The image file of every sample, in sample order (no image is read)."""
+        return [self._record_path(record) for record in self._records]
+
     def _load(self, record) -> dict:
         raise NotImplementedError
 

@@ -22,6 +22,7 @@ from cov2pose.data.bop_io import (
     load_models_info,
     load_scene,
     load_test_targets,
+    split_image_paths,
 )
 from cov2pose.data.bop_objects import (
     OBJECT_NAMES,
@@ -55,6 +56,7 @@ __all__ = [
     "paper_splits",
     "read_results_csv",
     "results_filename",
+    "split_image_paths",
     "symmetric_obj_ids",
     "train_val_indices",
     "train_val_split",

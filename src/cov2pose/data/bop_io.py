@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -178,7 +179,7 @@ class Scene:
                 folder = self.scene_dir / sub
                 if folder.is_dir():
                     for p in folder.iterdir():
-                        if p.suffix.lower() in IMAGE_EXTENSIONS and p.stem.isdigit():
+                        if _is_image_file(p):
                             self._images[int(p.stem)] = p
         return self._images.get(int(im_id))
 
@@ -194,6 +195,23 @@ def list_scene_ids(split_dir: str | os.PathLike) -> list[int]:
             f"{split_dir}: split folder not found; expected SPLIT/SCENE_ID/ scene folders"
         )
     return sorted(int(p.name) for p in split_dir.iterdir() if p.is_dir() and p.name.isdigit())
+
+
+def _is_image_file(path: Path) -> bool:
+    return path.suffix.lower() in IMAGE_EXTENSIONS and path.stem.isdigit()
+
+
+def split_image_paths(root: str | os.PathLike, splits: str | Sequence[str]) -> list[Path]:
+    """Every image (``rgb/`` or ``gray/``, numeric name) of the scenes of ``splits``, sorted."""
+    splits = (splits,) if isinstance(splits, str) else tuple(splits)
+    paths = []
+    for split in splits:
+        for scene_id in list_scene_ids(Path(root) / split):
+            for sub in ("rgb", "gray"):
+                folder = Path(root) / split / f"{scene_id:06d}" / sub
+                if folder.is_dir():
+                    paths += [p for p in folder.iterdir() if _is_image_file(p)]
+    return sorted(paths)
 
 
 def load_scene(scene_dir: str | os.PathLike, obj_id: int | None = None) -> Scene:

@@ -134,9 +134,26 @@ def object_model_info(root: str | os.PathLike, obj_id: int, dataset: str | None 
     return {
         "diameter": float(info["diameter"]),
         "symmetric": obj_id in symmetric_obj_ids(dataset, infos),
+        "symmetries": symmetry_rotations(info),
         "box": box,
         "points": points,
     }
+
+
+def symmetry_rotations(info: Mapping) -> dict:
+    """The rotation parts of a ``models_info`` entry's symmetries, as JSON types: ``{"discrete": [3 x 3
+    lists], "axis": [x, y, z] or None}`` (the first continuous axis; BOP lists at most one per object in
+    LM, LM-O and YCB-V). Their translations are left out: the symmetry-aware rotation loss needs none."""
+    discrete = [
+        np.asarray(matrix, dtype=np.float64).reshape(4, 4)[:3, :3].tolist()
+        for matrix in info.get("symmetries_discrete", [])
+    ]
+    continuous = info.get("symmetries_continuous", [])
+    axis = None
+    if continuous:
+        axis = np.asarray(continuous[0]["axis"], dtype=np.float64)
+        axis = (axis / np.linalg.norm(axis)).tolist()
+    return {"discrete": discrete, "axis": axis}
 
 
 def check_same_object(root: str | os.PathLike, obj_id: int, diameter: float | None, where: str) -> None:

@@ -42,6 +42,10 @@ from cov2pose.models.config import ModelConfig
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DATASET_KINDS = ("bop", "cambridge", "speedplus")
+SCHEDULES = ("plateau", "cosine")
+LOSS_KINDS = ("pose", "symmetric", "points")
+# heads whose loss is their own (ablation C trains on the log-tangent space; the Euler variant has no 6D)
+OWN_LOSS_HEADS = ("log_tangent", "euler_spd")
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,7 @@ class DataConfig(Section):
     max_train_images: int | None = None  # cap for quick runs (after the seeded split)
     augment: bool = True
     cache_features: bool = False  # frozen backbone (prefix) only: run it once per image, train on features
+    cache_dir: str | None = None  # where cached features go; null: trainer.out_dir/feature_cache
     num_workers: int = 0
     eval_points: int = 2000  # model points used for ADD(-S) during validation (evaluation uses all)
 
@@ -78,6 +83,7 @@ class DataConfig(Section):
             ),
             test_split=check_str("data.test_split", self.test_split),
             scene=check_str("data.scene", self.scene, optional=True),
+            cache_dir=check_str("data.cache_dir", self.cache_dir, optional=True),
             val_fraction=check_number(
                 "data.val_fraction", self.val_fraction, 0.0, 1.0, open_low=True, open_high=True
             ),
@@ -126,9 +132,16 @@ class ModelSection(ModelConfig):
 
 @dataclass(frozen=True)
 class LossConfig(Section):
+    """What the network is trained on. ``kind``: "pose" (eq. 10, or the head's own loss: ablation C, the
+    Euler variant), "symmetric" (eq. 10 with the rotation error taken up to the object's symmetries from
+    ``models_info.json``, GDR-Net style: the symmetry pilot) or "points" (ADD-S-style point matching over
+    the model points, over the diameter: the pilot's other loss; ADD for an object without symmetries)."""
+
+    kind: str = "pose"
     weight: float = 1e-3  # lambda of the orthonormality regulariser (eq. 10)
 
     def __post_init__(self) -> None:
+        check_choice("loss.kind", self.kind, LOSS_KINDS)
         normalise(self, weight=check_number("loss.weight", self.weight, 0.0))
 
 
@@ -139,8 +152,12 @@ class OptimConfig(Section):
     lr: float = 1e-4  # Adam, Euclidean parameters
     stiefel_lr: float = 1e-2  # Riemannian step + QR retraction, BiMap weights
     weight_decay: float = 0.0
-    plateau_factor: float = 0.5  # ReduceLROnPlateau on the validation loss
+    # "plateau": ReduceLROnPlateau on the validation loss (the paper); "cosine": a linear warm-up over
+    # warmup_fraction of the steps, then a cosine decay to zero by the last step (decays in any budget)
+    schedule: str = "plateau"
+    plateau_factor: float = 0.5
     plateau_patience: int = 4
+    warmup_fraction: float = 0.03
     gradient_clip_val: float | None = None
 
     def __post_init__(self) -> None:
@@ -152,11 +169,15 @@ class OptimConfig(Section):
             plateau_factor=check_number(
                 "optim.plateau_factor", self.plateau_factor, 0.0, 1.0, open_low=True, open_high=True
             ),
+            warmup_fraction=check_number(
+                "optim.warmup_fraction", self.warmup_fraction, 0.0, 1.0, open_high=True
+            ),
             gradient_clip_val=check_number(
                 "optim.gradient_clip_val", self.gradient_clip_val, 0.0, open_low=True, optional=True
             ),
         )
         check_int("optim.plateau_patience", self.plateau_patience, 0)
+        check_choice("optim.schedule", self.schedule, SCHEDULES)
 
 
 @dataclass(frozen=True)
@@ -204,7 +225,10 @@ class TrainerConfig(Section):
 class SynthConfig(Section):
     """The synthetic dataset ``cov2pose demo`` renders (see ``cov2pose.data.synthetic.SynthSpec``)."""
 
-    objects: tuple[str, ...] | None = None  # default object names; None: the generator's default set
+    objects: tuple[str, ...] | None = None  # catalogue object names; None: the generator's default set
+    meshes: tuple[str, ...] = ()  # mesh files of your own objects (obj ids follow the catalogue objects)
+    symmetries: dict[str, str] = field(default_factory=dict)  # name -> "none", "continuous:z", ...
+    rgb_format: str = "png"  # png | jpg
     n_train: int = 500
     n_test: int = 100
     width: int = 640
@@ -219,7 +243,17 @@ class SynthConfig(Section):
         for key, minimum in (("n_train", 0), ("n_test", 0), ("width", 1), ("height", 1), ("occluders", 0)):
             check_int(f"synth.{key}", getattr(self, key), minimum)
         check_int("synth.workers", self.workers, 1)
-        objects = None if self.objects is None else check_strs("synth.objects", self.objects)
+        objects = (
+            None if self.objects is None else check_strs("synth.objects", self.objects, allow_empty=True)
+        )
+        meshes = check_strs("synth.meshes", self.meshes, allow_empty=True)
+        check_choice("synth.rgb_format", self.rgb_format, ("png", "jpg"))
+        if not isinstance(self.symmetries, Mapping) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in self.symmetries.items()
+        ):
+            raise ValueError(
+                f"synth.symmetries={self.symmetries!r}: expected a mapping of object name -> statement"
+            )
         if not isinstance(self.scene, Mapping):
             raise ValueError(f"synth.scene={self.scene!r}: expected a mapping of SceneConfig settings")
         known = SceneConfig.__dataclass_fields__
@@ -227,7 +261,9 @@ class SynthConfig(Section):
             if key not in known:
                 raise ValueError(f"synth.scene: unknown key {key!r}{suggest(key, known)}")
         SceneConfig(**self.scene)  # checks the values
-        normalise(self, objects=objects, scene=dict(self.scene))
+        normalise(
+            self, objects=objects, meshes=meshes, symmetries=dict(self.symmetries), scene=dict(self.scene)
+        )
 
 
 @dataclass(frozen=True)
@@ -267,6 +303,13 @@ class Config(Section):
                 "data.cache_features=true needs model.freeze_backbone=true or model.trainable_stages: cached "
                 "features of a backbone that trains would go stale"
             )
+        if self.loss.kind != "pose" and self.model.head in OWN_LOSS_HEADS:
+            raise ValueError(
+                f"loss.kind={self.loss.kind!r} needs a head that decodes the 6D rotation; "
+                f"model.head={self.model.head!r} trains on its own loss (use loss.kind=pose)"
+            )
+        if self.loss.kind != "pose" and self.data.kind != "bop":
+            raise ValueError(f"loss.kind={self.loss.kind!r} needs object models (data.kind=bop)")
 
 
 # ---------------------------------------------------------------- files and overrides

@@ -11,9 +11,7 @@ loss, a fraction of the cost on a CPU.
 
 from __future__ import annotations
 
-import hashlib
-import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +20,6 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
-from cov2pose._files import atomic_path
 from cov2pose.engine.config import DataConfig
 from cov2pose.pose import TranslationNormalizer
 
@@ -111,18 +108,19 @@ class _DropKeys:
 
 
 class CachedFeatureDataset(Dataset):
-    """Samples with ``features`` (C, h, w) from a cache instead of an image."""
+    """Samples with ``features`` (C, h, w) from a cache instead of an image: row ``rows[i]`` for sample i."""
 
-    def __init__(self, features: torch.Tensor, R: np.ndarray, t: np.ndarray):
+    def __init__(self, features: torch.Tensor, rows: Sequence[int], R: np.ndarray, t: np.ndarray):
         self.features = features
+        self.rows = torch.as_tensor(rows, dtype=torch.long)
         self.R = torch.as_tensor(R, dtype=torch.float32)
         self.t = torch.as_tensor(t, dtype=torch.float32)
 
     def __len__(self) -> int:
-        return len(self.features)
+        return len(self.rows)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        return {"features": self.features[i].float(), "R": self.R[i], "t": self.t[i]}
+        return {"features": self.features[self.rows[i]].float(), "R": self.R[i], "t": self.t[i]}
 
 
 class EpochShuffleSampler(torch.utils.data.Sampler):
@@ -158,8 +156,8 @@ class PoseDataModule(pl.LightningDataModule):
         backbone: the network's backbone: its input normalisation, and its features with
             ``data.cache_features``.
         input_size, batch_size, seed: the network's input (H, W), the loaders' batch size, the split's seed.
-        cache_dir, cache_key: where the feature cache goes (the run directory) and what identifies the
-            features besides the data (backbone, weights, input size, trainable stages).
+        cache: the :class:`~cov2pose.engine.feature_cache.FeatureCache` of the frozen network (needed with
+            ``data.cache_features``).
         split: a :class:`~cov2pose.engine.backbone_split.BackboneSplit` whose frozen prefix makes the cache.
     """
 
@@ -173,16 +171,16 @@ class PoseDataModule(pl.LightningDataModule):
         batch_size: int,
         seed: int = 0,
         progress: bool = True,
-        cache_dir: str | Path | None = None,
-        cache_key: Mapping[str, Any] | None = None,
+        cache=None,
         split=None,
     ):
         super().__init__()
         self.data, self.obj_id, self.seed = data, int(obj_id), seed
         self.batch_size, self.progress = batch_size, progress
         self.backbone, self.split = backbone, split
-        self.cache_dir = None if cache_dir is None else Path(cache_dir)
-        self.cache_key = dict(cache_key or {})
+        if data.cache_features and cache is None:
+            raise ValueError("data.cache_features=true needs a FeatureCache of the frozen network")
+        self.cache = cache
         train_tf = make_transform(backbone, input_size, train=data.augment, seed=seed)
         self.train_base = build_dataset(data, data.train_splits, obj_id, _DropKeys(train_tf))
         eval_tf = make_transform(backbone, input_size, train=False)
@@ -210,38 +208,38 @@ class PoseDataModule(pl.LightningDataModule):
         return train_idx.tolist(), val_idx.tolist()
 
     # ------------------------------------------------------------------ cache
-    def _cache_path(self) -> Path:
-        key = {
-            **self.cache_key,
-            "root": str(Path(self.data.root).resolve()),
-            "splits": list(self.data.train_splits),
-            "obj": self.obj_id,
-            "n": len(self.eval_base),
-        }
-        digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
-        assert self.cache_dir is not None
-        return self.cache_dir / f"features_obj{self.obj_id:06d}_{digest}.safetensors"
+    def _cache_images(self) -> list[str]:
+        """The images the cache covers: for BOP every image of the training splits (one cache serves all
+        objects), otherwise the dataset's own."""
+        if self.data.kind == "bop":
+            from cov2pose.data.bop import split_image_paths
 
-    def prepare_data(self) -> None:
-        if not self.data.cache_features:
-            return
-        path = self._cache_path()
-        if path.is_file():
-            return
-        from safetensors.torch import save_file
+            return [str(p) for p in split_image_paths(self.data.root, self.data.train_splits)]
+        return self.eval_base.image_paths()
+
+    def _cached_features(self) -> tuple[torch.Tensor, dict[str, int]]:
+        from cov2pose.engine.feature_cache import ImageListDataset
+        from cov2pose.models.features import extract_features
 
         extractor = self.split.prefix if self.split is not None else self.backbone
-        features = compute_features(extractor, self.eval_base, self.batch_size, progress=self.progress)
-        with atomic_path(path) as tmp:
-            save_file({"features": features}, str(tmp))
+        transform = self.eval_base.transform
+
+        def compute(paths):
+            images = ImageListDataset(paths, transform)
+            return extract_features(extractor, images, self.batch_size, progress=self.progress)
+
+        return self.cache.features(self._cache_images(), compute)
+
+    def prepare_data(self) -> None:
+        if self.data.cache_features:
+            self._cached_features()
 
     def setup(self, stage: str | None = None) -> None:
         if not self.data.cache_features or self._cached:
             return
-        from safetensors.torch import load_file
-
-        features = load_file(str(self._cache_path()))["features"]
-        full = CachedFeatureDataset(features, self.R_all, self.t_all)
+        features, row_of = self._cached_features()
+        rows = [row_of[str(Path(p).resolve())] for p in self.eval_base.image_paths()]
+        full = CachedFeatureDataset(features, rows, self.R_all, self.t_all)
         self._cached = {"train": Subset(full, self.train_idx), "val": Subset(full, self.val_idx)}
 
     # ---------------------------------------------------------------- loaders
@@ -275,12 +273,3 @@ class PoseDataModule(pl.LightningDataModule):
 
     def val_dataloader(self) -> DataLoader:
         return self._loader("val", shuffle=False)
-
-
-def compute_features(extractor, dataset, batch_size: int = 16, progress: bool = True) -> torch.Tensor:
-    """The cache: ``extractor(images)`` of every sample (M, C, h, w), float32 (float16 when large)."""
-    from cov2pose.models.features import extract_features
-
-    features = extract_features(extractor, dataset, batch_size, progress=progress)
-    # halve the memory of a large cache; the head then sees features rounded to 3 significant digits
-    return features.half() if features.numel() * 4 > 2 * 1024**3 else features

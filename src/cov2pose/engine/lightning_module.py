@@ -16,7 +16,13 @@ import lightning.pytorch as pl
 import torch
 
 from cov2pose.engine.config import OptimConfig
-from cov2pose.pose import TranslationNormalizer, add_distances, geodesic_distance
+from cov2pose.pose import (
+    TranslationNormalizer,
+    add_distances,
+    point_pose_loss,
+    pose_loss,
+    symmetric_geodesic_distance,
+)
 
 
 class NonFiniteLossError(RuntimeError):
@@ -36,6 +42,20 @@ def forward_pose(model: torch.nn.Module, batch: dict[str, Any], split=None) -> d
     return model(batch["image"])
 
 
+def warmup_cosine(total_steps: int, warmup_fraction: float):
+    """Learning-rate factor of step s: linear from 0 to 1 over the warm-up, then (1 + cos(pi x)) / 2 with x
+    going from 0 to 1 by the last of ``total_steps`` steps."""
+    warmup = int(round(warmup_fraction * total_steps))
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / (warmup + 1)
+        progress = min(1.0, (step - warmup) / max(1, total_steps - 1 - warmup))
+        return 0.5 * (1.0 + math.cos(math.pi * progress))
+
+    return factor
+
+
 class PoseLitModule(pl.LightningModule):
     """Training, validation (loss parts, ADD(-S), rotation / translation errors) and optimizers.
 
@@ -47,6 +67,9 @@ class PoseLitModule(pl.LightningModule):
         points: (P, 3) model points for ADD(-S) in validation, or None (no ADD(-S), e.g. camera poses).
         diameter: the object diameter (same unit as t), needed with ``points``.
         symmetric: use ADD-S instead of ADD.
+        loss_kind: "pose" (the head's loss), "symmetric" or "points" (see ``LossConfig``).
+        symmetries: the object's symmetry rotations ``{"discrete": [3 x 3], "axis": [3] or None}`` (for
+            ``loss_kind="symmetric"``).
         metadata: JSON-serialisable checkpoint metadata (config, object id, K, ...), stored in every ``.ckpt``
             and, with the normaliser and the training state, in every exported model.
         split: a BackboneSplit (its prefix is frozen at every epoch start), or None.
@@ -62,6 +85,8 @@ class PoseLitModule(pl.LightningModule):
         symmetric: bool = False,
         metadata: dict[str, Any] | None = None,
         split=None,
+        loss_kind: str = "pose",
+        symmetries: dict[str, Any] | None = None,
     ):
         super().__init__()
         self.model = model
@@ -81,6 +106,14 @@ class PoseLitModule(pl.LightningModule):
         self.diameter = None if diameter is None else float(diameter)
         self.symmetric = bool(symmetric)
         self.metadata = dict(metadata or {})
+        self.loss_kind = loss_kind
+        if loss_kind == "points" and (self.points is None or not self.diameter):
+            raise ValueError("loss.kind=points needs the object's model points and diameter")
+        symmetries = symmetries or {}
+        discrete = torch.as_tensor(symmetries.get("discrete") or [], dtype=torch.float32).reshape(-1, 3, 3)
+        self.register_buffer("symmetry_rotations", discrete, persistent=False)
+        axis = symmetries.get("axis")
+        self.symmetry_axis = None if axis is None else torch.as_tensor(axis, dtype=torch.float32)
 
     # ----------------------------------------------------------------- steps
     def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
@@ -91,9 +124,34 @@ class PoseLitModule(pl.LightningModule):
 
     def _loss(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         out = self(batch)
-        t_norm = (batch["t"].float() - self.t_min) / self.t_range
-        parts = self.model.head.compute_loss(out, batch["R"].float(), t_norm)
+        R_gt, t_gt = batch["R"].float(), batch["t"].float()
+        t_norm = (t_gt - self.t_min) / self.t_range
+        weight = self.model.head.regularizer_weight
+        if self.loss_kind == "symmetric":
+            parts = pose_loss(
+                out["R"], out["t"], out["u"], out["v"], R_gt, t_norm, weight, self._symmetric_error
+            )
+        elif self.loss_kind == "points":
+            t_pred = self.denormalize(out["t"])
+            parts = point_pose_loss(
+                out["R"],
+                t_pred,
+                out["u"],
+                out["v"],
+                R_gt,
+                t_gt,
+                self.points,
+                self.symmetric,
+                self.diameter,
+                weight,
+            )
+        else:
+            parts = self.model.head.compute_loss(out, R_gt, t_norm)
         return out, parts
+
+    def _symmetric_error(self, R: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
+        axis = None if self.symmetry_axis is None else self.symmetry_axis.to(R.device)
+        return symmetric_geodesic_distance(R, R_gt, self.symmetry_rotations, axis)
 
     def _log_parts(self, stage: str, parts: dict[str, torch.Tensor], batch_size: int, **options) -> None:
         """``<stage>/loss`` (also on the progress bar) and the loss's other parts."""
@@ -148,7 +206,8 @@ class PoseLitModule(pl.LightningModule):
         R_gt, t_gt = batch["R"].float(), batch["t"].float()
         R_pred, t_pred = out["R"].float(), self.denormalize(out["t"])
         errors = {
-            "val/rotation_error_deg": torch.rad2deg(geodesic_distance(R_pred, R_gt)).mean(),
+            # up to the object's symmetries (models_info.json), the plain geodesic angle without any
+            "val/rotation_error_deg": torch.rad2deg(self._symmetric_error(R_pred, R_gt)).mean(),
             "val/translation_error": (t_pred - t_gt).norm(dim=-1).mean(),
         }
         self.log_dict(errors, batch_size=batch_size, on_epoch=True, sync_dist=True)
@@ -171,6 +230,14 @@ class PoseLitModule(pl.LightningModule):
         )
         for group in optimizer.param_groups:  # LearningRateMonitor logs lr/<name>
             group["name"] = "stiefel" if group["stiefel"] else "euclidean"
+        if self.optim.schedule == "cosine":
+            total = max(1, int(self.trainer.estimated_stepping_batches))
+            factor = warmup_cosine(total, self.optim.warmup_fraction)
+            scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+            return {
+                "optimizer": optimizer,
+                "lr_scheduler": {"scheduler": scheduler, "interval": "step", "name": "lr"},
+            }
         scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
             optimizer, mode="min", factor=self.optim.plateau_factor, patience=self.optim.plateau_patience
         )

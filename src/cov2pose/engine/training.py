@@ -179,26 +179,35 @@ def build_network(cfg: Config):
 def build_datamodule(cfg: Config, obj_id: int, model, split, run_dir: Path):
     from cov2pose.engine.datamodule import PoseDataModule
 
-    model_cfg = cfg.model
     return PoseDataModule(
         cfg.data,
         obj_id,
         model.backbone,
-        input_size=model_cfg.input_size,
+        input_size=cfg.model.input_size,
         batch_size=cfg.trainer.batch_size,
         seed=cfg.seed,
         progress=cfg.trainer.progress_bar,
-        cache_dir=run_dir / "cache",
-        # what makes the cached features besides the images
-        cache_key={
-            "backbone": model_cfg.backbone,
-            "pretrained": str(model_cfg.pretrained),
-            "weights": model_cfg.weights,
-            "input_size": list(model_cfg.input_size),
-            "trainable_stages": model_cfg.trainable_stages,
-        },
+        cache=feature_cache(cfg, model, split) if cfg.data.cache_features else None,
         split=split,
     )
+
+
+def feature_cache(cfg: Config, model, split):
+    """The FeatureCache of the frozen part of ``model`` (its prefix with a split, else the backbone), in
+    ``data.cache_dir`` (default ``trainer.out_dir/feature_cache``, shared by the run's objects)."""
+    from cov2pose.engine.feature_cache import FeatureCache
+
+    backbone = model.backbone
+    frozen = split.prefix_modules if split is not None else [backbone]
+    key = {
+        "architecture": backbone.architecture,
+        "trainable_stages": cfg.model.trainable_stages,
+        "input_size": list(cfg.model.input_size),
+        "mean": list(backbone.mean),
+        "std": list(backbone.std),
+    }
+    cache_dir = cfg.data.cache_dir or Path(cfg.trainer.out_dir) / "feature_cache"
+    return FeatureCache(cache_dir, key, frozen)
 
 
 def build_module(cfg: Config, obj_id: int, model, datamodule, split) -> PoseLitModule:
@@ -233,6 +242,8 @@ def build_module(cfg: Config, obj_id: int, model, datamodule, split) -> PoseLitM
         symmetric=bool(info.get("symmetric", False)),
         metadata=metadata,
         split=split,
+        loss_kind=cfg.loss.kind,
+        symmetries=info.get("symmetries"),
     )
 
 

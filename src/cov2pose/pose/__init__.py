@@ -14,7 +14,13 @@ from .euler_codec import (
     rotation_to_euler,
     wrap_angles,
 )
-from .losses import log_tangent_loss, orthonormality_regularizer, pose_loss, translation_error
+from .losses import (
+    log_tangent_loss,
+    orthonormality_regularizer,
+    point_pose_loss,
+    pose_loss,
+    translation_error,
+)
 from .normalize import TranslationNormalizer
 from .rotation import (
     geodesic_distance,
@@ -27,7 +33,7 @@ from .rotation import (
     rotation_to_quaternion,
     skew,
 )
-from .symmetry import add_distances, symmetric_rotation_loss, transform_points
+from .symmetry import add_distances, symmetric_geodesic_distance, symmetric_rotation_loss, transform_points
 
 __all__ = [
     "TranslationNormalizer",
@@ -42,6 +48,7 @@ __all__ = [
     "geodesic_distance",
     "log_tangent_loss",
     "orthonormality_regularizer",
+    "point_pose_loss",
     "pose_loss",
     "pose_to_cholesky_factor",
     "quaternion_to_rotation",
@@ -53,6 +60,7 @@ __all__ = [
     "rotation_to_euler",
     "rotation_to_quaternion",
     "skew",
+    "symmetric_geodesic_distance",
     "symmetric_rotation_loss",
     "transform_points",
     "translation_error",

@@ -1,6 +1,9 @@
-"""Training losses: the pose loss of eq. 10 and the log-tangent loss of ablation C (supplementary B)."""
+"""Training losses: the pose loss of eq. 10 (optionally up to symmetries), the point loss of the symmetry
+pilot and the log-tangent loss of ablation C (supplementary B)."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import torch
 
@@ -38,6 +41,7 @@ def pose_loss(
     R_gt: torch.Tensor,
     t_gt: torch.Tensor,
     weight: float = 1e-3,
+    rotation_error: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] = geodesic_distance,
 ) -> dict[str, torch.Tensor]:
     """Eq. 10: geodesic(R, R_gt) + |t - t_gt|_2 + weight * (<u,v>^2 + (|u|-1)^2 + (|v|-1)^2).
 
@@ -48,13 +52,15 @@ def pose_loss(
         R_gt: (..., 3, 3) ground-truth rotation.
         t_gt: (..., 3) ground-truth translation, normalised like ``t``.
         weight: the regulariser factor lambda (1e-3 in the paper).
+        rotation_error: (R, R_gt) -> (...) radians; e.g. a symmetry-aware distance (the pilot's
+            :func:`~cov2pose.pose.symmetric_geodesic_distance`) instead of the geodesic distance.
 
     Returns:
         dict of scalar tensors, each a mean over all batch elements: ``"rotation"`` (radians),
         ``"translation"``, ``"regularizer"`` (unweighted) and ``"loss"`` = rotation + translation
         + weight * regularizer.
     """
-    rotation = geodesic_distance(R, R_gt).mean()
+    rotation = rotation_error(R, R_gt).mean()
     translation = translation_error(t, t_gt).mean()
     regularizer = orthonormality_regularizer(u, v).mean()
     return {
@@ -63,6 +69,29 @@ def pose_loss(
         "translation": translation,
         "regularizer": regularizer,
     }
+
+
+def point_pose_loss(
+    R: torch.Tensor,
+    t: torch.Tensor,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    R_gt: torch.Tensor,
+    t_gt: torch.Tensor,
+    points: torch.Tensor,
+    symmetric: bool,
+    scale: float,
+    weight: float = 1e-3,
+) -> dict[str, torch.Tensor]:
+    """The symmetry pilot's point loss: ADD (or ADD-S, nearest points, if ``symmetric``) / ``scale`` +
+    weight * the 6D regulariser, batch means. t, t_gt and points in one unit (mm); ``scale`` (the object's
+    diameter) makes the loss unitless, comparable with eq. 10's. Returns "loss", "points", "regularizer".
+    """
+    from .symmetry import add_distances
+
+    distance = add_distances(R, t, R_gt, t_gt, points, symmetric).mean() / scale
+    regularizer = orthonormality_regularizer(u, v).mean()
+    return {"loss": distance + weight * regularizer, "points": distance, "regularizer": regularizer}
 
 
 def log_tangent_loss(Z: torch.Tensor, Z_gt: torch.Tensor) -> torch.Tensor:

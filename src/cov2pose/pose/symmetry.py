@@ -58,23 +58,47 @@ def add_distances(
     return dist.mean(dim=-1)
 
 
-def symmetric_rotation_loss(R: torch.Tensor, R_gt: torch.Tensor, symmetries: torch.Tensor) -> torch.Tensor:
-    """Symmetry-aware rotation loss (GDR-Net style): min_k geodesic(R, R_gt S_k), mean over the batch.
+def symmetric_geodesic_distance(
+    R: torch.Tensor,
+    R_gt: torch.Tensor,
+    symmetries: torch.Tensor | None = None,
+    axis: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Rotation error up to the object's symmetries: min over symmetries S of the angle of R^T R_gt S.
 
     Args:
-        R: (..., 3, 3) predicted rotation.
-        R_gt: (..., 3, 3) ground-truth rotation.
-        symmetries: (K, 3, 3) discrete symmetry rotations of the object (model frame). The identity is
-            always included as well (so K = 0 gives the plain geodesic loss).
+        R, R_gt: (..., 3, 3) predicted and ground-truth rotations.
+        symmetries: (K, 3, 3) discrete symmetry rotations of the object (model frame), or None; the identity
+            is always a candidate.
+        axis: (3,) unit axis of a continuous symmetry (model frame), or None. Rotations about it cost nothing:
+            the error is then the angle between R S a and R_gt a (the twist about a is free, the swing is
+            what remains), min over the discrete S.
 
     Returns:
-        scalar tensor (radians).
+        (...) radians in [0, pi]; equal to :func:`geodesic_distance` without symmetries.
     """
     check_trailing_shape(R, (3, 3), "R")
     check_trailing_shape(R_gt, (3, 3), "R_gt")
-    check_trailing_shape(symmetries, (3, 3), "symmetries")
-    if symmetries.ndim != 3:
-        raise ValueError(f"symmetries: expected shape (K, 3, 3), got {tuple(symmetries.shape)}")
-    eye = torch.eye(3, dtype=symmetries.dtype, device=symmetries.device)[None]
-    candidates = R_gt[..., None, :, :] @ torch.cat((eye, symmetries), dim=0)  # (..., K+1, 3, 3)
-    return geodesic_distance(R[..., None, :, :], candidates).min(dim=-1).values.mean()
+    eye = torch.eye(3, dtype=R.dtype, device=R.device)[None]
+    if symmetries is not None:
+        check_trailing_shape(symmetries, (3, 3), "symmetries")
+        if symmetries.ndim != 3:
+            raise ValueError(f"symmetries: expected shape (K, 3, 3), got {tuple(symmetries.shape)}")
+        eye = torch.cat((eye, symmetries.to(R)), dim=0)
+    candidates = R_gt[..., None, :, :] @ eye  # (..., K+1, 3, 3)
+    if axis is None:
+        return geodesic_distance(R[..., None, :, :], candidates).min(dim=-1).values
+    check_trailing_shape(axis, (3,), "axis")
+    a = axis.to(R) / torch.linalg.vector_norm(axis)
+    predicted = (R @ a)[..., None, :]  # (..., 1, 3)
+    target = candidates @ a  # (..., K+1, 3)
+    # atan2(|p x q|, p . q): accurate and with a bounded gradient at 0, as geodesic_distance
+    cross = torch.linalg.vector_norm(torch.linalg.cross(predicted.expand_as(target), target), dim=-1)
+    return torch.atan2(cross, (predicted * target).sum(-1)).min(dim=-1).values
+
+
+def symmetric_rotation_loss(
+    R: torch.Tensor, R_gt: torch.Tensor, symmetries: torch.Tensor, axis: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Symmetry-aware rotation loss (GDR-Net style): :func:`symmetric_geodesic_distance`, batch mean."""
+    return symmetric_geodesic_distance(R, R_gt, symmetries, axis).mean()

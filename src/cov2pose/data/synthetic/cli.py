@@ -42,6 +42,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=1, metavar="J", help="parallel processes (default 1)")
     parser.add_argument("--overwrite", action="store_true", help="replace the dataset in a non-empty OUT_DIR")
     parser.add_argument("--jpg", action="store_true", help="write rgb/ as JPEG instead of PNG")
+    parser.add_argument(
+        "--symmetry",
+        dest="symmetries",
+        action="append",
+        default=[],
+        metavar="NAME=WHAT",
+        help="state an object's symmetry for models_info.json: detect (default for meshes), none, "
+        "continuous:AXIS or discrete:AXIS:ORDER (AXIS x, y or z, through the bounding-box centre); "
+        "NAME is a catalogue name or a mesh file's stem; repeatable",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,8 +59,20 @@ def run(args: argparse.Namespace) -> int:
 
     fields = ("objects", "meshes", "n_train", "n_test", "seed", "width", "height", "occluders")
     spec = SynthSpec(
-        **{name: getattr(args, name) for name in fields}, rgb_format="jpg" if args.jpg else "png"
+        **{name: getattr(args, name) for name in fields},
+        rgb_format="jpg" if args.jpg else "png",
+        symmetries=_parse_symmetries(args.symmetries),
     )
     out = generate_dataset(args.out_dir, spec, workers=args.workers, overwrite=args.overwrite)
     print(f"wrote a BOP dataset to {out}")
     return 0
+
+
+def _parse_symmetries(items: list[str]) -> dict[str, str]:
+    statements = {}
+    for item in items:
+        name, sep, statement = item.partition("=")
+        if not sep or not name or not statement:
+            raise ValueError(f"--symmetry {item!r}: expected NAME=WHAT, e.g. cup=continuous:z")
+        statements[name] = statement
+    return statements

@@ -14,7 +14,7 @@ import multiprocessing as mp
 import os
 import queue
 import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +31,7 @@ from cov2pose.data.synthetic.objects import (
     primitive_meshes,
 )
 from cov2pose.data.synthetic.spec import SynthSpec, check_count
+from cov2pose.data.synthetic.symmetry import model_symmetries
 from cov2pose.render import Instance, Light, project_points
 
 SPLITS = (("train_pbr", 0), ("test", 1))
@@ -57,10 +58,15 @@ class SceneJob:
     im_ids: tuple[int, ...]
 
 
-def resolve_objects(objects, meshes: Sequence = (), mesh_units: str = "auto") -> list[ObjectModel]:
+def resolve_objects(
+    objects, meshes: Sequence = (), mesh_units: str = "auto", symmetries: Mapping[str, str] | None = None
+) -> list[ObjectModel]:
     """Target models in obj-id order: the named default objects, then the mesh files.
 
-    objects=None means DEFAULT_OBJECTS when no meshes are given and none otherwise.
+    objects=None means DEFAULT_OBJECTS when no meshes are given and none otherwise. ``symmetries`` maps an
+    object's name (a catalogue name, or a mesh file's stem) to a statement (see
+    :func:`~cov2pose.data.synthetic.symmetry.stated_symmetries`); every other object's symmetries are the
+    catalogue's declared ones or, for a user's mesh, detected from its shape and colours.
     """
     if isinstance(objects, str):
         objects = [objects]
@@ -77,6 +83,16 @@ def resolve_objects(objects, meshes: Sequence = (), mesh_units: str = "auto") ->
         seen[model.name] = count + 1
         if count:
             model.name = f"{model.name}_{count + 1}"
+    statements = dict(symmetries or {})
+    unknown = sorted(set(statements) - {m.name for m in models})
+    if unknown:
+        raise ValueError(
+            f"symmetry given for {unknown}, which are not among the objects {[m.name for m in models]}"
+        )
+    for model in models:
+        model.symmetries = model_symmetries(
+            model.mesh, statements.get(model.name, "detect"), model.symmetries
+        )
     return models
 
 
@@ -313,7 +329,7 @@ def generate_dataset(
     elif spec_fields:
         raise TypeError(f"generate_dataset: give a SynthSpec or its fields, not both ({sorted(spec_fields)})")
     workers = check_count("workers", workers, 1)
-    models = resolve_objects(spec.objects, spec.meshes, spec.mesh_units)
+    models = resolve_objects(spec.objects, spec.meshes, spec.mesh_units, spec.symmetries)
     out_dir = Path(out_dir)
     prepare_output_dir(out_dir, overwrite)
     _write_models_and_camera(out_dir, models, spec)

@@ -1,8 +1,12 @@
-"""Object meshes for the synthetic generator: a default set from ``pybullet_data`` and user mesh files.
+"""Object meshes for the synthetic generator: a catalogue (``pybullet_data`` meshes and a procedural cup)
+and user mesh files.
 
 All meshes are returned in millimetres as :class:`cov2pose.render.RenderMesh`. The default objects are
 asymmetric in shape or appearance; the untextured ones get a fixed two-tone, striped vertex colouring so
-that no rotation leaves their appearance unchanged.
+that no rotation leaves their appearance unchanged. Two more catalogue objects serve the CPU benchmark:
+``bunny_plain`` (one uniform colour: a texture-less object, as most of LINEMOD's) and ``cup`` (a surface
+of revolution with horizontal colour bands: symmetric under every rotation about its axis, declared as BOP's
+``symmetries_continuous``).
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ _CATALOGUE: dict[
     "teddy": ("teddy2_VHACD_CHs.obj", 150.0, "y", ((0.55, 0.35, 0.18), (0.20, 0.45, 0.80))),
     "bunny": ("bunny.obj", 140.0, "z", ((0.85, 0.85, 0.80), (0.30, 0.65, 0.30))),
 }
+# Catalogue meshes of one uniform colour: name -> (the mesh it takes, its colour).
+_PLAIN: dict[str, tuple[str, tuple[float, float, float]]] = {"bunny_plain": ("bunny", (0.67, 0.78, 0.47))}
 # Rotations taking a file's up axis to +z.
 _UP_TO_Z = {"z": np.eye(3), "y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])}
 
@@ -59,7 +65,7 @@ class ObjectModel:
 
 def available_objects() -> tuple[str, ...]:
     """Names accepted by :func:`load_object_mesh`."""
-    return tuple(_CATALOGUE)
+    return (*_CATALOGUE, *_PLAIN, "cup")
 
 
 def _pybullet_data_dir() -> Path:
@@ -72,8 +78,15 @@ def _pybullet_data_dir() -> Path:
 
 def load_object_mesh(name: str) -> ObjectModel:
     """Load a default object by name (see :data:`DEFAULT_OBJECTS`), centred and scaled to mm."""
+    if name == "cup":
+        return cup_model()
+    if name in _PLAIN:
+        base, color = _PLAIN[name]
+        model = load_object_mesh(base)
+        model.name, model.mesh.colors = name, np.tile(np.asarray(color), (len(model.mesh.vertices), 1))
+        return model
     if name not in _CATALOGUE:
-        raise ValueError(f"unknown object {name!r}; available objects: {', '.join(_CATALOGUE)}")
+        raise ValueError(f"unknown object {name!r}; available objects: {', '.join(available_objects())}")
     relative, size_mm, up, colors = _CATALOGUE[name]
     path = _pybullet_data_dir() / relative
     model = load_mesh_file(path, name=name, size_mm=size_mm, center=True)
@@ -82,6 +95,24 @@ def load_object_mesh(name: str) -> ObjectModel:
     if model.mesh.texture is None:
         model.mesh.colors = two_tone_colors(model.mesh.vertices, colors[0], colors[1], seed_text=name)
     return model
+
+
+def cup_model(height_mm: float = 100.0, sections: int = 64) -> ObjectModel:
+    """A handle-less cup: a surface of revolution about +z (walls and an open top), with two colours in
+    horizontal bands, centred on its bounding box; its symmetry about z is declared BOP's way."""
+    import trimesh
+
+    # (radius, height) profile from the bottom centre up the outside and back down the inside, mm
+    profile = np.array([[0, 0], [30, 0], [32, 5], [36, 60], [40, 100], [37, 100], [33, 62], [29, 8], [0, 8]])
+    mesh = trimesh.creation.revolve(profile * [1.0, height_mm / 100.0], sections=sections)
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    vertices -= (vertices.min(axis=0) + vertices.max(axis=0)) / 2.0
+    band = np.sin((vertices[:, 2] - vertices[:, 2].min()) / height_mm * 4.0 * np.pi) > 0
+    colors = np.where(band[:, None], [0.78, 0.24, 0.16], [0.94, 0.86, 0.71])
+    normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
+    render_mesh = RenderMesh(vertices, np.asarray(mesh.faces, dtype=np.int64), normals, colors=colors)
+    symmetry = {"symmetries_continuous": [{"axis": [0.0, 0.0, 1.0], "offset": [0.0, 0.0, 0.0]}]}
+    return ObjectModel(name="cup", mesh=render_mesh, source="trimesh.creation.revolve", symmetries=symmetry)
 
 
 def load_distractor_mesh(name: str) -> ObjectModel:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,7 +33,9 @@ class SynthSpec:
     scene: a SceneConfig (or a dict of its fields) for poses, sizes, light and noise; occluders: distractors
     per image (default: ``scene.occluders``). rgb_format: "png" or "jpg". preview: also write
     ``preview.png``, the first training images with their visible outlines and the models' 3D boxes drawn
-    from the written ground truth.
+    from the written ground truth. symmetries: {object name: statement} ("none", "continuous:z",
+    "discrete:z:2", ...; see ``symmetry.stated_symmetries``) written to ``models_info.json``; the objects
+    not named keep the catalogue's declared symmetries or, for meshes, the detected ones.
     """
 
     objects: Sequence[str] | str | None = None
@@ -51,6 +53,7 @@ class SynthSpec:
     write_depth: bool = True
     mesh_units: str = "auto"
     preview: bool = True
+    symmetries: Mapping[str, str] | None = None  # object name -> statement; others: declared or detected
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # a frozen dataclass stores its checked values this way
