@@ -21,6 +21,15 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "evaluate": ("cov2pose.engine.cli_evaluate", "evaluate a checkpoint on a dataset split"),
     "predict": ("cov2pose.engine.cli_predict", "predict poses for images without ground truth"),
     "demo": ("cov2pose.engine.cli_demo", "synthesise data, train, evaluate: the whole pipeline on the CPU"),
+    "benchmark": (
+        "cov2pose.engine.cli_benchmark",
+        "the LM-O-like CPU benchmark: three objects, rendered to report",
+    ),
+    "ablate": ("cov2pose.engine.cli_ablate", "the paper's ablations or the symmetry pilot: variants x seeds"),
+    "figure1": (
+        "cov2pose.engine.cli_figure1",
+        "Figure 1: covariance vs feature distances against pose distance",
+    ),
 }
 
 
@@ -43,6 +52,9 @@ def _version() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from cov2pose._malloc import tune_glibc_malloc
+
+    tune_glibc_malloc()  # before torch allocates: ~2x faster CPU convolutions here (see cov2pose._malloc)
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -189,4 +189,13 @@ def test_a_checkpoint_config_of_cov2pose_0_1_0_still_loads():
     expected = load_config("demo", ["data.root=/data/demo/data", "trainer.out_dir=/data/demo/run"])
     assert cfg == expected
     assert ModelConfig.from_dict(old["model_config"]) == expected.model.network()
-    assert cfg.to_dict() == old["config"]
+    # written back, it holds every old key with its old value; keys added since hold their defaults
+    assert _nested_subset(old["config"], cfg.to_dict())
+
+
+def _nested_subset(small: dict, large: dict) -> bool:
+    return all(
+        key in large
+        and (_nested_subset(value, large[key]) if isinstance(value, dict) else large[key] == value)
+        for key, value in small.items()
+    )

@@ -225,6 +225,19 @@ def test_reeig_lifted_fraction_is_reported():
     assert len(fractions) == 2 and fractions[0] > 0.5
 
 
+def test_head_without_reeig_is_the_plain_bimap_stack():
+    torch.manual_seed(0)
+    plain = build_head("spd", (20, 3, 3), spd_dims=[9, 8, 4], reeig=False, dtype=torch.float64)
+    assert plain.reeig_layers == []
+    features = _features((2, 20, 3, 3), dtype=torch.float64)  # 20 channels over 9 positions: full rank
+    out = plain(features)
+    w1, w2 = (b.weight.detach() for b in plain.spdnet.bimap_layers)
+    cov = spatial_covariance(features)
+    torch.testing.assert_close(out["spd"], w2.T @ (w1.T @ cov @ w1) @ w2, rtol=1e-9, atol=1e-12)
+    eye = torch.eye(3, dtype=out["R"].dtype).expand(2, 3, 3)
+    torch.testing.assert_close(out["R"].transpose(-1, -2) @ out["R"], eye, atol=1e-5, rtol=0)
+
+
 def test_channel_covariance_head_warns_when_heavy():
     with pytest.warns(UserWarning, match="heavy"):
         build_head("channel_spd", (1100, 2, 2))

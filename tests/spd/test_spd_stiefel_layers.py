@@ -132,6 +132,15 @@ def test_spdnet_structure_and_forward():
     assert lifted[0] > 0  # rank 3 input reduced to 6 x 6: three eigenvalues lifted
 
 
+def test_spdnet_without_rectification_is_the_chain_of_congruences():
+    torch.manual_seed(0)
+    net = SPDNet([10, 6, 4], eps=1e-3, rectify=False).double()
+    assert len(net.reeig_layers) == 0
+    x = sample_covariance(10, samples=4, seed=3).expand(2, 10, 10)  # rank 3: ReEig would lift
+    w1, w2 = (b.weight.detach() for b in net.bimap_layers)
+    torch.testing.assert_close(net(x), w2.T @ (w1.T @ x @ w1) @ w2, rtol=1e-10, atol=1e-12)
+
+
 @pytest.mark.parametrize("dims", [[4], [4, 5], [4, 0], [4.0, 2]])
 def test_spdnet_rejects_bad_dims(dims):
     with pytest.raises(ValueError, match="dims"):

@@ -124,10 +124,37 @@ def spearman(x: Tensor, y: Tensor) -> float:
     return float(spearmanr(x, y).statistic)
 
 
+def bootstrap_spearman(
+    pose_distance: Tensor, representation_distances: dict[str, Tensor], n_resamples: int = 200, seed: int = 0
+) -> dict[str, list[float]]:
+    """95% percentile intervals of each representation distance's Spearman correlation with the pose
+    distance. Images, not pairs, are resampled (the pairs of one image are not independent); each resample
+    keeps its distinct images, so no pair compares an image with itself."""
+    rng = np.random.default_rng(seed)
+    m = pose_distance.shape[0]
+    draws: dict[str, list[float]] = {name: [] for name in representation_distances}
+    for _ in range(n_resamples):
+        picked = torch.as_tensor(np.unique(rng.integers(0, m, m)))
+        i, j = torch.triu_indices(len(picked), len(picked), 1)
+        a, b = picked[i], picked[j]
+        x = pose_distance[a, b].double()
+        for name, dist in representation_distances.items():
+            draws[name].append(spearman(x, dist[a, b].double()))
+    return {
+        name: [float(np.nanpercentile(v, 2.5)), float(np.nanpercentile(v, 97.5))] for name, v in draws.items()
+    }
+
+
 def pose_representation_alignment(
-    features: Tensor, R: Tensor, t: Tensor, n_bins: int = 10, translation_scale: float | None = None
+    features: Tensor,
+    R: Tensor,
+    t: Tensor,
+    n_bins: int = 10,
+    translation_scale: float | None = None,
+    n_bootstrap: int = 0,
 ) -> dict:
-    """The whole study on backbone features (M, C, h, w) of M images with poses R (M, 3, 3), t (M, 3)."""
+    """The whole study on backbone features (M, C, h, w) of M images with poses R (M, 3, 3), t (M, 3);
+    ``n_bootstrap`` > 0 adds "<name>_spearman_ci" (95% intervals, :func:`bootstrap_spearman`)."""
     if features.ndim != 4 or features.shape[0] != R.shape[0] or R.shape[0] != t.shape[0]:
         raise ValueError(
             f"expected features (M, C, h, w), R (M, 3, 3), t (M, 3) for the same M, got "
@@ -135,15 +162,15 @@ def pose_representation_alignment(
         )
     logs = regularized_log(spatial_covariance(features.double()))
     pose, scale = pairwise_se3(R, t, translation_scale)
-    result = bin_by_pose_distance(
-        pose,
-        {
-            "log_euclidean": pairwise_log_euclidean(logs),
-            "cosine": pairwise_cosine(features),
-            "euclidean": pairwise_euclidean(features),
-        },
-        n_bins=n_bins,
-    )
+    distances = {
+        "log_euclidean": pairwise_log_euclidean(logs),
+        "cosine": pairwise_cosine(features),
+        "euclidean": pairwise_euclidean(features),
+    }
+    result = bin_by_pose_distance(pose, distances, n_bins=n_bins)
+    if n_bootstrap:
+        for name, interval in bootstrap_spearman(pose, distances, n_bootstrap).items():
+            result[name + "_spearman_ci"] = interval
     result["translation_scale"] = scale
     result["n_images"] = int(features.shape[0])
     return result

@@ -47,6 +47,7 @@ model:
 optim:
   lr: 3.0e-3
   stiefel_lr: 1.0e-2
+  schedule: cosine  # decays within the budget (the plateau scheduler never fired in 13 epochs)
 trainer:
   out_dir: cov2pose-demo/run
   max_epochs: 13

@@ -5,29 +5,41 @@ from __future__ import annotations
 import argparse
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", default="cov2pose-demo", help="output directory (default: ./cov2pose-demo)")
-    parser.add_argument("--quick", action="store_true", help="a smaller, faster run (about a minute)")
+def add_arguments(
+    parser: argparse.ArgumentParser, default_out: str = "cov2pose-demo", config: str = "demo"
+) -> None:
+    parser.add_argument("--out", default=default_out, help=f"output directory (default: ./{default_out})")
+    parser.add_argument(
+        "--quick", action="store_true", help=f"a smaller, faster run (the overrides in configs/{config}.yaml)"
+    )
     parser.add_argument(
         "overrides",
         nargs="*",
         metavar="KEY=VALUE",
-        help="overrides of configs/demo.yaml, e.g. trainer.max_epochs=10 synth.n_train=500",
+        help=f"overrides of configs/{config}.yaml, e.g. trainer.max_epochs=10 synth.n_train=500",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def run(args: argparse.Namespace) -> int:
+    from cov2pose.engine.demo import DEMO
+
+    return run_pipeline(args, DEMO)
+
+
+def run_pipeline(args: argparse.Namespace, pipeline) -> int:
     from pathlib import Path
 
     from cov2pose.engine.demo import run_demo
     from cov2pose.engine.evaluation import summarize
 
-    metrics = run_demo(args.out, quick=args.quick, overrides=args.overrides, progress=not args.no_progress)
+    metrics = run_demo(
+        args.out, quick=args.quick, overrides=args.overrides, progress=not args.no_progress, pipeline=pipeline
+    )
     out = Path(args.out)
     timing = ", ".join(f"{k} {v:.0f} s" for k, v in metrics["timing_s"].items())
     print()
-    print(f"cov2pose demo finished ({timing})")
+    print(f"{pipeline.command} finished ({timing})")
     print(f"  ADD(-S) on the test split: {summarize(metrics)}")
     print(f"  report:       {out / 'report.md'}")
     print(f"  metrics:      {out / 'metrics.json'}   results (BOP19): {out / 'results.csv'}")

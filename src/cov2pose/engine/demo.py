@@ -17,6 +17,7 @@ import json
 import shutil
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -25,26 +26,29 @@ from cov2pose.engine.config import Config
 MARKER = ".cov2pose-demo"
 
 
-def _prepare_out_dir(out: Path) -> None:
-    """Refuse a non-empty directory that a demo did not write; clear the outputs of a previous demo."""
+def prepare_out_dir(out: Path, marker: str, command: str, clear: Sequence[str]) -> None:
+    """Refuse a non-empty folder that ``command`` did not write (no ``marker`` file in it); in one it wrote,
+    remove the entries named in ``clear`` (a previous run's outputs)."""
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out}: exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
+    if out.is_dir() and any(out.iterdir()) and not (out / marker).is_file():
         raise FileExistsError(
-            f"--out {out}: directory is not empty and was not written by `cov2pose demo`; "
+            f"--out {out}: directory is not empty and was not written by `{command}`; "
             "choose another --out (nothing was changed)"
         )
     out.mkdir(parents=True, exist_ok=True)
-    (out / MARKER).write_text("written by cov2pose demo; `cov2pose demo` may replace this folder's content\n")
-    for name in ("run", "vis"):
-        if (out / name).is_dir():
-            shutil.rmtree(out / name)
-    for name in ("results.csv", "metrics.json", "report.md"):
-        (out / name).unlink(missing_ok=True)
+    (out / marker).write_text(f"written by {command}; `{command}` may replace this folder's content\n")
+    for name in clear:
+        path = out / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
 
 
-def _synthesise(cfg: Config, data_dir: Path, progress: bool) -> bool:
-    """Render the dataset unless ``data_dir`` holds one made with the same settings; True if rendered."""
+def synthesise_once(cfg: Config, data_dir: Path, progress: bool) -> bool:
+    """Render the config's synthetic dataset unless ``data_dir`` holds one made with the same settings
+    (a stamp file of the synth section and seed); True if rendered."""
     from cov2pose.data.synthetic import SynthSpec, generate_dataset
 
     settings = {**cfg.synth.to_dict(), "seed": cfg.seed}
@@ -58,15 +62,34 @@ def _synthesise(cfg: Config, data_dir: Path, progress: bool) -> bool:
     return True
 
 
+@dataclass(frozen=True)
+class Pipeline:
+    """A shipped config with a synth section, run end to end by one command."""
+
+    config: str  # the shipped config's name
+    command: str  # the command that runs it (error messages, the folder marker)
+    marker: str  # the file that marks an output folder as written by that command
+
+
+DEMO = Pipeline("demo", "cov2pose demo", MARKER)
+BENCHMARK = Pipeline("benchmark", "cov2pose benchmark", ".cov2pose-benchmark")
+OUTPUTS = ("run", "vis", "results.csv", "metrics.json", "report.md")
+
+
 def demo_config(
-    out: Path, quick_overrides: Sequence[str], overrides: Sequence[str], progress: bool
+    out: Path,
+    quick_overrides: Sequence[str],
+    overrides: Sequence[str],
+    progress: bool,
+    pipeline: Pipeline = DEMO,
 ) -> Config:
-    """configs/demo.yaml with ``quick_overrides``, ``overrides``, and the folders under ``out``."""
+    """The pipeline's config with ``quick_overrides``, ``overrides``, and the folders under ``out``."""
     from cov2pose.engine.config import load_config
 
     folders = [f"data.root={out / 'data'}", f"trainer.out_dir={out / 'run'}"]
     return load_config(
-        "demo", [*quick_overrides, *overrides, *folders, f"trainer.progress_bar={str(progress).lower()}"]
+        pipeline.config,
+        [*quick_overrides, *overrides, *folders, f"trainer.progress_bar={str(progress).lower()}"],
     )
 
 
@@ -75,57 +98,80 @@ def run_demo(
     quick: bool = False,
     overrides: Sequence[str] = (),
     progress: bool = True,
+    pipeline: Pipeline = DEMO,
 ) -> dict[str, Any]:
-    """Run the demo; returns the metrics written to ``out/metrics.json``."""
+    """Render, train (one model per object), evaluate; returns the metrics written to ``out/metrics.json``.
+
+    ``pipeline``: :data:`DEMO` (``configs/demo.yaml``) or :data:`BENCHMARK` (``configs/benchmark.yaml``).
+    """
     from cov2pose.engine.config import load_config
     from cov2pose.engine.evaluation import evaluate
-    from cov2pose.engine.training import TrainingFailed, train
 
     out = Path(out).resolve()
-    quick_overrides = list(load_config("demo").demo.quick) if quick else []
-    cfg = demo_config(out, quick_overrides, overrides, progress)  # a bad override fails before any write
-    _prepare_out_dir(out)
+    quick_overrides = list(load_config(pipeline.config).demo.quick) if quick else []
+    cfg = demo_config(out, quick_overrides, overrides, progress, pipeline)  # bad overrides fail before writes
+    prepare_out_dir(out, pipeline.marker, pipeline.command, OUTPUTS)
     timing: dict[str, float] = {}
 
     tic = time.perf_counter()
-    rendered = _synthesise(cfg, out / "data", progress)
+    rendered = synthesise_once(cfg, out / "data", progress)
     timing["synthesise" if rendered else "synthesise (reused)"] = time.perf_counter() - tic
-
-    tic = time.perf_counter()
-    results = train(cfg)
-    timing["train"] = time.perf_counter() - tic
-    failed = [r for r in results if r.status != "finished"]
-    if failed:
-        raise TrainingFailed(failed[0].message)
-
+    results = _train_timed(cfg, timing)
     tic = time.perf_counter()
     metrics = evaluate(out / "run", out / "data", out, split=cfg.data.test_split, progress=progress)
     timing["evaluate"] = time.perf_counter() - tic
-    timing["total"] = sum(timing.values())
+    timing["total"] = sum(v for k, v in timing.items() if k != "train")
 
     for result in results:
         curves = result.run_dir / "curves.png"
         if curves.is_file():
             shutil.copy(curves, out / "vis" / f"training_curves_obj{result.obj_id:06d}.png")
-    metrics["demo"] = {"quick": quick, "config": "demo.yaml", "overrides": quick_overrides + list(overrides)}
+    metrics["demo"] = {
+        "quick": quick,
+        "config": f"{pipeline.config}.yaml",
+        "overrides": quick_overrides + list(overrides),
+    }
     metrics["timing_s"] = {k: round(v, 1) for k, v in timing.items()}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    (out / "report.md").write_text(_demo_report(cfg, metrics, quick_overrides if quick else None, timing))
+    report = _demo_report(cfg, metrics, quick_overrides if quick else None, timing, pipeline)
+    (out / "report.md").write_text(report)
     return metrics
 
 
+def _train_timed(cfg: Config, timing: dict[str, float]) -> list:
+    """Train every object; ``timing`` gets "train" (all) and "train obj N" (the first includes caching)."""
+    from cov2pose.engine.training import TrainingFailed, train
+
+    results = train(cfg)
+    for result in results:
+        timing[f"train obj {result.obj_id}"] = result.seconds
+    timing["train"] = sum(r.seconds for r in results)
+    failed = [r for r in results if r.status != "finished"]
+    if failed:
+        raise TrainingFailed(failed[0].message)
+    return results
+
+
 def _demo_report(
-    cfg: Config, metrics: dict[str, Any], quick_overrides: list[str] | None, timing: dict
+    cfg: Config,
+    metrics: dict[str, Any],
+    quick_overrides: list[str] | None,
+    timing: dict,
+    pipeline: Pipeline = DEMO,
 ) -> str:
     from cov2pose.engine.evaluation import render_report
 
     synth, model = cfg.synth, cfg.model
     report = render_report(metrics)
-    report += "\n## Demo run\n\n" + "\n".join(f"- {k}: {v:.1f} s" for k, v in timing.items()) + "\n"
+    report += f"\n## `{pipeline.command}` run\n\n"
+    report += "\n".join(f"- {k}: {v:.1f} s" for k, v in timing.items()) + "\n"
     report += (
-        "\nSettings: `configs/demo.yaml`"
+        f"\nSettings: `configs/{pipeline.config}.yaml`"
         f"{'' if quick_overrides is None else ' with --quick overrides ' + str(quick_overrides)}; "
-        f"{synth.n_train} training / {synth.n_test} test images of {synth.width}x{synth.height}, backbone "
-        f"{model.backbone} at {model.input_size[1]}x{model.input_size[0]}, {cfg.trainer.max_epochs} epochs.\n"
+        f"{synth.n_train} training / {synth.n_test} test images of {synth.width}x{synth.height}, "
+        f"objects {', '.join(synth.objects or ['(generator default)'])}; backbone {model.backbone} at "
+        f"{model.input_size[1]}x{model.input_size[0]}, {model.trainable_stages} trainable stage(s), "
+        f"{cfg.optim.schedule} schedule, lr {cfg.optim.lr:g}, loss {cfg.loss.kind}, "
+        f"{cfg.trainer.max_epochs} epochs.\n"
     )
     return report

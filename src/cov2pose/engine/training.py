@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,7 @@ class TrainResult:
     last: Path | None
     status: str  # "finished" | "interrupted" | "diverged"
     message: str = ""
+    seconds: float = 0.0  # wall time of this object's training (the first object's includes feature caching)
 
 
 def object_run_dir(cfg: Config, obj_id: int) -> Path:
@@ -313,7 +315,9 @@ def train(cfg: Config, callbacks: list[pl.Callback] | None = None) -> list[Train
     (out_dir / "config.yaml").write_text(dump_config(cfg))
     results = []
     for obj_id in cfg.data.objects:
+        tic = time.perf_counter()
         result = train_object(cfg, obj_id, callbacks)
+        result.seconds = time.perf_counter() - tic
         results.append(result)
         if result.status != "finished":
             break

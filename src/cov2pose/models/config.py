@@ -34,6 +34,7 @@ class ModelConfig(Section):
     spd_dims: tuple[int, ...] | None = None  # (N, ..., 4) (3 for euler_spd), or None = auto_spd_dims(N)
     pool_to: tuple[int, int] | None = None  # (h, w): average-pool the feature map before the covariance
     reeig_eps: float = 1e-4
+    reeig: bool = True  # false: the SPD heads without ReEig (a plain BiMap stack; an ablation control)
     # "float32" | "float64": precision of covariance + SPD head + decode. float64: on ImageNet features at
     # 17 x 17 (condition ~1e7, benchmarks/bench_head_precision.py) float32 gradients agree to <= 3e-4, but
     # float32 ReEig output can turn slightly indefinite at that conditioning (rounding ~ eps32 * |X|), which
@@ -66,6 +67,7 @@ class ModelConfig(Section):
         check_choice("model.head", self.head, HEAD_NAMES)
         check_choice("model.head_dtype", self.head_dtype, HEAD_DTYPES)
         check_bool("model.freeze_backbone", self.freeze_backbone)
+        check_bool("model.reeig", self.reeig)
         check_bool("model.channels_last", self.channels_last)
         check_choice("model.cov_normalize", self.cov_normalize, (None, "trace"))
         check_int("model.mlp_hidden", self.mlp_hidden, 1)

@@ -109,6 +109,7 @@ def build_model(config: ModelConfig | Mapping | None = None, *, regularizer_weig
         spd_dims=config.spd_dims,
         pool_to=config.pool_to,
         reeig_eps=config.reeig_eps,
+        reeig=config.reeig,
         dtype=_DTYPES[config.head_dtype],
         cov_normalize=config.cov_normalize,
         mlp_hidden=config.mlp_hidden,

@@ -143,11 +143,19 @@ class LogEig(nn.Module):
 class SPDNet(nn.Module):
     """A stack of BiMap + ReEig blocks (paper eq. 5): (..., dims[0], dims[0]) -> (..., dims[-1], dims[-1]).
 
-    ``bimap_layers[l]`` and ``reeig_layers[l]`` are the modules of block l.
+    ``bimap_layers[l]`` and ``reeig_layers[l]`` are the modules of block l. ``rectify=False`` leaves the
+    ReEig layers out (``reeig_layers`` is empty): a plain stack of congruences, the control that says
+    whether the non-linearity matters.
     """
 
     def __init__(
-        self, dims: Sequence[int], eps: float = 1e-4, *, dtype: torch.dtype | None = None, device=None
+        self,
+        dims: Sequence[int],
+        eps: float = 1e-4,
+        *,
+        rectify: bool = True,
+        dtype: torch.dtype | None = None,
+        device=None,
     ):
         super().__init__()
         dims = list(dims)
@@ -161,9 +169,11 @@ class SPDNet(nn.Module):
         self.bimap_layers = nn.ModuleList(
             BiMap(a, b, dtype=dtype, device=device) for a, b in zip(dims, dims[1:], strict=False)
         )
-        self.reeig_layers = nn.ModuleList(ReEig(eps) for _ in dims[1:])
+        self.reeig_layers = nn.ModuleList(ReEig(eps) for _ in dims[1:]) if rectify else nn.ModuleList()
 
     def forward(self, x: Tensor) -> Tensor:
-        for bimap, rectify in zip(self.bimap_layers, self.reeig_layers, strict=True):
-            x = rectify._forward_symmetric(bimap(x))
+        for index, bimap in enumerate(self.bimap_layers):
+            x = bimap(x)
+            if len(self.reeig_layers):
+                x = self.reeig_layers[index]._forward_symmetric(x)
         return x

@@ -35,6 +35,7 @@ from cov2pose.data.synthetic.symmetry import model_symmetries
 from cov2pose.render import Instance, Light, project_points
 
 SPLITS = (("train_pbr", 0), ("test", 1))
+FIXED_BACKGROUND_SEED = 1  # scene.background="fixed": the one background every image shows
 # What generate_dataset writes at the top of its output folder (and removes with overwrite=True).
 OWNED_ENTRIES = (
     "models",
@@ -167,7 +168,12 @@ class SceneRenderer:
             px_visib = np.array([np.count_nonzero(v) for v in visible])
             if not occluders or np.all(px_visib >= cfg.min_visib_fract * px_all):
                 break
-        rgb = random_background(rng, self.width, self.height, self.textures)
+        if cfg.background == "fixed":  # the same background (drawn from a fixed seed) behind every image
+            rgb = random_background(
+                np.random.default_rng(FIXED_BACKGROUND_SEED), self.width, self.height, self.textures
+            )
+        else:
+            rgb = random_background(rng, self.width, self.height, self.textures)
         cv2.copyTo(result.rgb, (result.instance > 0).view(np.uint8), rgb)
         rgb = self._sensor(rng, rgb)
         depth = result.depth

@@ -25,7 +25,8 @@ class SceneConfig:
     target radii from the target's centre. min_visib_fract: occluders are re-drawn (and finally dropped)
     while a target is less visible than this. noise_std: Gaussian sensor noise (of 255); blur_prob,
     blur_sigma: Gaussian blur in pixels; ambient, diffuse: light intensities; light_elevation: angle of
-    the light above the viewing direction.
+    the light above the viewing direction. background: "random" (a new one per image) or "fixed" (one
+    background behind every image: the fixed-background setting of the Figure 1 study).
     """
 
     elevation: tuple[float, float] = (-90.0, 90.0)
@@ -43,6 +44,7 @@ class SceneConfig:
     ambient: tuple[float, float] = (0.25, 0.6)
     diffuse: tuple[float, float] = (0.4, 0.9)
     light_elevation: tuple[float, float] = (0.0, 70.0)
+    background: str = "random"  # "random": a new background per image; "fixed": one for every image
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -63,6 +65,8 @@ class SceneConfig:
             raise ValueError(f"max_target_overlap must lie in [0, 1), got {self.max_target_overlap}")
         if not 0 <= self.min_visib_fract <= 1 or not 0 <= self.blur_prob <= 1:
             raise ValueError("min_visib_fract and blur_prob must lie in [0, 1]")
+        if self.background not in ("random", "fixed"):
+            raise ValueError(f"background must be 'random' or 'fixed', got {self.background!r}")
 
 
 @dataclass

@@ -65,6 +65,7 @@ def build_head(
     spd_dims: list[int] | None = None,
     pool_to: tuple[int, int] | None = None,
     reeig_eps: float = 1e-4,
+    reeig: bool = True,
     dtype: torch.dtype = torch.float32,
     cov_normalize: str | None = None,
     mlp_hidden: int = 256,
@@ -72,8 +73,8 @@ def build_head(
 ) -> PoseHead:
     """Build head ``name`` for backbone features of ``feature_shape``: (C, h, w) for a CNN map, (T, D) for
     ViT tokens. ``spd_dims=None`` picks sizes with :func:`auto_spd_dims`; ``regularizer_weight`` is lambda of
-    the pose loss (eq. 10). Checks what depends on the features (N, map or tokens); :class:`ModelConfig`
-    checks the rest.
+    the pose loss (eq. 10); ``reeig=False`` builds the SPD heads without ReEig. Checks what depends on the
+    features (N, map or tokens); :class:`ModelConfig` checks the rest.
     """
     if name not in HEAD_NAMES:
         raise ValueError(f"unknown head {name!r}; choose one of: {', '.join(HEAD_NAMES)}")
@@ -109,6 +110,7 @@ def build_head(
         dtype=dtype,
         cov_normalize=cov_normalize,
         regularizer_weight=regularizer_weight,
+        rectify=reeig,
     )
 
 

@@ -33,6 +33,7 @@ class SPDPoseHead(PoseHead):
         pool_to: (h, w) for an adaptive average pooling of the feature map before a spatial covariance
             (supplementary E: keeps N moderate), or None.
         eps: ReEig threshold (1e-4 in the paper).
+        rectify: False leaves ReEig out (a plain BiMap stack: the no-ReEig control of the ablation study).
         dtype: float32 or float64 for the covariance, the BiMap weights and the decode.
         cov_normalize: None, or "trace" to divide each covariance by tr / N (mean eigenvalue 1); see
             benchmarks/bench_head_precision.py for when that matters.
@@ -47,6 +48,7 @@ class SPDPoseHead(PoseHead):
         dtype: torch.dtype = torch.float32,
         cov_normalize: str | None = None,
         regularizer_weight: float = 1e-3,
+        rectify: bool = True,
     ):
         super().__init__(dtype=dtype, regularizer_weight=regularizer_weight)
         if covariance not in COVARIANCES:
@@ -65,7 +67,7 @@ class SPDPoseHead(PoseHead):
                 "layers are heavy (seconds per batch on a CPU); consider a smaller N",
                 stacklevel=2,
             )
-        self.spdnet = SPDNet(dims, eps=eps, dtype=dtype)
+        self.spdnet = SPDNet(dims, eps=eps, rectify=rectify, dtype=dtype)
 
     @property
     def dims(self) -> list[int]:

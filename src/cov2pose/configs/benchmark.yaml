@@ -1,0 +1,64 @@
+# The CPU benchmark (`cov2pose benchmark`): LM-O-like synthetic views at CPU scale, rendered end to end from
+# a seed (the same images for the same seed on any machine), one model per object.
+# - data: three objects — the duck (textured), a cup (rotationally symmetric about z, declared in
+#   models_info.json as BOP does: symmetries_continuous) and a bunny of one colour (no texture); LINEMOD-like
+#   views (upper hemisphere, every azimuth, +-45 degrees about the optical axis), two occluders with object
+#   visibility down to 0.3, random backgrounds, noise and blur; 12,000 training and 300 test images, JPEG.
+# - recipe: the CPU recipe of docs/RECIPE.md (what won on this benchmark): the frozen early stages of the
+#   ImageNet EfficientNet-Lite0 run once per image (data.cache_features), its last two stages train with the
+#   head, Adam at 1e-3 with a warm-up and a cosine decay that ends with the budget, the symmetry-aware
+#   rotation loss (plain eq. 10 for objects without symmetries).
+name: benchmark
+seed: 0
+synth:
+  objects: [duck, cup, bunny_plain]
+  n_train: 12000
+  n_test: 300
+  width: 320
+  height: 240
+  occluders: 2
+  workers: 2
+  rgb_format: jpg
+  scene:
+    elevation: [0.0, 90.0]
+    azimuth: [0.0, 360.0]
+    inplane: [-45.0, 45.0]
+    apparent_size: [0.35, 0.55]
+    min_visib_fract: 0.3
+data:
+  kind: bop
+  name: synthetic
+  root: null  # set by `cov2pose benchmark` to DIR/data
+  objects: [1, 2, 3]
+  train_splits: [train_pbr]
+  test_split: test
+  targets_only: true
+  min_visib_fract: 0.3
+  augment: false  # features are cached
+  cache_features: true
+  eval_points: 1000
+model:
+  backbone: efficientnet_lite0
+  pretrained: imagenet-lite0
+  input_size: [192, 256]
+  head: spd
+  spd_dims: null  # automatic: 48 -> 32 -> 16 -> 8 -> 4
+  head_dtype: float64
+  trainable_stages: 2
+loss:
+  kind: symmetric
+optim:
+  lr: 1.0e-3
+  stiefel_lr: 1.0e-2
+  schedule: cosine
+trainer:
+  out_dir: cov2pose-benchmark/run
+  max_epochs: 4
+  batch_size: 32
+  accelerator: cpu
+  log_every_n_steps: 20
+demo:
+  quick:  # `cov2pose benchmark --quick`: a smoke run of the whole benchmark pipeline (minutes, low accuracy)
+    - synth.n_train=600
+    - synth.n_test=60
+    - trainer.max_epochs=1

@@ -1,0 +1,114 @@
+"""`cov2pose benchmark`, `cov2pose ablate` and `cov2pose figure1` on tiny data; the study tables by hand."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cov2pose.engine.ablation import STUDIES, render_study, summarise_study
+
+TINY_SYNTH = ["synth.n_train=14", "synth.n_test=3", "synth.width=128", "synth.height=96", "synth.workers=1"]
+TINY_MODEL = ["model.pretrained=false", "model.input_size=[64,96]", "trainer.max_epochs=1", "trainer.batch_size=4"]
+
+
+def test_benchmark_config_is_lm_like_with_three_kinds_of_object():
+    from cov2pose.engine.config import load_config
+
+    cfg = load_config("benchmark")
+    scene = cfg.synth.scene
+    assert cfg.synth.objects == ("duck", "cup", "bunny_plain") and cfg.data.objects == (1, 2, 3)
+    assert tuple(scene["elevation"]) == (0.0, 90.0) and tuple(scene["azimuth"]) == (0.0, 360.0)
+    assert scene["inplane"][0] <= -45.0 and scene["inplane"][1] >= 45.0
+    assert scene["min_visib_fract"] <= 0.3 and cfg.synth.occluders >= 1
+    assert cfg.optim.schedule == "cosine" and cfg.loss.kind == "symmetric"
+
+
+def test_benchmark_runs_end_to_end_and_reports_each_object(tmp_path):
+    from cov2pose.engine.demo import BENCHMARK, run_demo
+
+    out = tmp_path / "bench"
+    metrics = run_demo(out, overrides=[*TINY_SYNTH, *TINY_MODEL], progress=False, pipeline=BENCHMARK)
+    assert set(metrics["per_object"]) == {"1", "2", "3"}
+    info = json.loads((out / "data" / "models" / "models_info.json").read_text())
+    assert "symmetries_continuous" in info["2"] and "symmetries_continuous" not in info["1"]
+    assert metrics["per_object"]["2"]["symmetric"] and not metrics["per_object"]["1"]["symmetric"]
+    assert {"train obj 1", "train obj 2", "train obj 3", "evaluate"} <= set(metrics["timing_s"])
+    report = (out / "report.md").read_text()
+    assert "cov2pose benchmark" in report and "train obj 3" in report
+    assert (out / ".cov2pose-benchmark").is_file()
+
+
+def _run(metric_value, rot=10.0):
+    return {
+        "mean": {"add(-s)": metric_value, "rotation_error_deg_mean": rot, "translation_error_mm_mean": 5.0},
+        "per_object": {"1": {"add(-s)": metric_value}},
+        "train_s": 2.0,
+        "inference_ms_per_image": 1.0,
+        "reeig_lifted_fraction": {"1": 0.25},
+    }
+
+
+def test_study_table_is_mean_and_sample_std_over_seeds():
+    study = STUDIES["paper"]
+    runs = {("full", 0): _run(10.0), ("full", 1): _run(20.0), ("full", 2): _run(30.0)}
+    runs |= {("A_euclidean_mlp", s): _run(v) for s, v in enumerate((19.0, 20.0, 21.0))}
+    table = summarise_study(study, runs)
+    full = table["variants"]["full"]
+    assert full["add(-s)"] == {"mean": 20.0, "std": pytest.approx(np.std([10, 20, 30], ddof=1))}
+    assert full["paper"] == 76.8 and full["reeig_lifted_fraction"] == 0.25
+    [pair] = table["ordering"]
+    assert pair["pair"] == "full > A_euclidean_mlp" and pair["gap"] == 0.0 and not pair["holds"]
+    assert not pair["exceeds_spread"]
+    text = render_study("paper", study, table)
+    assert "| full | 20.0 ± 10.0 |" in text and "76.8" in text and "does not hold" in text
+
+
+def test_an_unknown_variant_is_refused_before_anything_is_written(tmp_path):
+    from cov2pose.engine.ablation import run_study
+    from cov2pose.engine.config import load_config
+
+    with pytest.raises(ValueError, match="--variants nope: unknown"):
+        run_study(load_config("demo"), "paper", tmp_path / "s", variants=["nope"])
+    assert not (tmp_path / "s").exists()
+
+
+def test_ablation_study_runs_variants_by_seeds_and_resumes(tmp_path, monkeypatch):
+    from cov2pose.engine import training
+    from cov2pose.engine.ablation import run_study
+    from cov2pose.engine.config import load_config
+
+    base = load_config("demo", [*TINY_SYNTH, *TINY_MODEL, "trainer.progress_bar=false", "trainer.log_every_n_steps=1"])
+    out = tmp_path / "study"
+    table = run_study(base, "paper", out, seeds=[0], variants=["full", "no_reeig"], progress=False)
+    assert set(table["variants"]) == {"full", "no_reeig"}
+    assert all(v["seeds"] == 1 for v in table["variants"].values())
+    assert table["variants"]["no_reeig"]["reeig_lifted_fraction"] is None
+    assert table["variants"]["full"]["reeig_lifted_fraction"] is not None
+    for variant in ("full", "no_reeig"):
+        for seed in (0,):
+            run = out / "runs" / variant / f"seed{seed}"
+            assert (run / "results.csv").is_file() and (run / "metrics.json").is_file()
+    assert len(list((out / "feature_cache").iterdir())) >= 1  # one shared cache for every run
+    assert (out / "study.png").is_file() and "no_reeig" in (out / "study.md").read_text()
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished run was trained again")
+
+    monkeypatch.setattr(training, "train_object", no_training)
+    assert run_study(base, "paper", out, seeds=[0], variants=["full", "no_reeig"], progress=False) == table
+
+
+def test_figure1_command_compares_fixed_and_random_backgrounds(tmp_path):
+    from cov2pose.engine.config import load_config
+    from cov2pose.engine.figure1_study import run_figure1
+
+    cfg = load_config("benchmark", ["synth.width=128", "synth.height=96", "synth.workers=1", *TINY_MODEL])
+    summary = run_figure1(cfg, tmp_path / "f1", images=12, bins=4, bootstrap=20, progress=False)
+    assert set(summary["settings"]) == {"fixed", "random"}
+    for result in summary["settings"].values():
+        low, high = result["log_euclidean_spearman_ci"]
+        assert low <= result["log_euclidean_spearman"] + 0.05 and high >= low
+        assert result["verdict"].startswith(("holds", "does not hold"))
+    assert (tmp_path / "f1" / "figure1_fixed.png").is_file() and (tmp_path / "f1" / "figure1.md").is_file()
