@@ -112,3 +112,12 @@ def test_figure1_command_compares_fixed_and_random_backgrounds(tmp_path):
         assert low <= result["log_euclidean_spearman"] + 0.05 and high >= low
         assert result["verdict"].startswith(("holds", "does not hold"))
     assert (tmp_path / "f1" / "figure1_fixed.png").is_file() and (tmp_path / "f1" / "figure1.md").is_file()
+
+
+def test_ablate_command_names_an_unknown_variant_in_one_line(tmp_path, capsys):
+    from cov2pose.cli import main
+
+    assert main(["ablate", "--config", "demo", "--variants", "full", "typo", "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cov2pose ablate: --variants typo: unknown") and err.count("\n") == 1
+    assert not (tmp_path / "s").exists()

@@ -186,7 +186,8 @@ def test_a_checkpoint_config_of_cov2pose_0_1_0_still_loads():
     # JSON as cov2pose 0.1.0 stored it in a checkpoint's metadata (plain dicts, the demo config)
     old = json.loads((FIXTURES / "checkpoint_config_v0.1.0.json").read_text())
     cfg = Config.from_dict(old["config"])
-    expected = load_config("demo", ["data.root=/data/demo/data", "trainer.out_dir=/data/demo/run"])
+    then = ["synth.n_train=6000", "trainer.max_epochs=13", "optim.schedule=plateau"]  # 0.1.0's demo budget
+    expected = load_config("demo", ["data.root=/data/demo/data", "trainer.out_dir=/data/demo/run", *then])
     assert cfg == expected
     assert ModelConfig.from_dict(old["model_config"]) == expected.model.network()
     # written back, it holds every old key with its old value; keys added since hold their defaults

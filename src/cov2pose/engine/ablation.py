@@ -77,6 +77,20 @@ STUDIES: dict[str, Study] = {
     ),
 }
 
+# The CPU recipe (issue 8): what trains, with which schedule, against the first-order head, same budget.
+STUDIES["recipe"] = Study(
+    variants={
+        "spd_k1_plateau_lr3e-3": ("model.trainable_stages=1", "optim.schedule=plateau", "optim.lr=3e-3"),
+        "spd_k1_cosine": ("model.trainable_stages=1",),
+        "spd_k2_cosine": ("model.trainable_stages=2",),
+        "spd_k2_cosine_trace": ("model.trainable_stages=2", "model.cov_normalize=trace"),
+        "gap_mlp_k1_cosine": ("model.trainable_stages=1", "model.head=gap_mlp"),
+        "gap_mlp_k2_cosine": ("model.trainable_stages=2", "model.head=gap_mlp"),
+    },
+    metric="add(-s)",
+    paper_table="the CPU recipe (not in the paper)",
+)
+
 # the paper's ordering of the ablation: Full > C > B ~ Euler > A
 PAPER_ORDER = ("full", "C_log_tangent_loss", "B_channel_covariance", "euler_spd3", "A_euclidean_mlp")
 
@@ -103,8 +117,8 @@ def study_configs(
                 f"trainer.out_dir={out / 'runs' / variant / f'seed{seed}'}",
             ],
         )
+        for seed in seeds  # seed-major: an interrupted study has every variant at its first seeds
         for variant in variants
-        for seed in seeds
     }
 
 

@@ -9,8 +9,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--study",
         default="paper",
-        choices=("paper", "symmetry"),
-        help="paper: Tables 4/5 ablations and two controls; symmetry: the symmetry pilot's three losses",
+        choices=("paper", "symmetry", "recipe"),
+        help="paper: Tables 4/5 ablations and two controls; symmetry: the symmetry pilot's three losses; "
+        "recipe: CPU recipes (trainable stages, schedule) against the first-order head",
     )
     parser.add_argument(
         "--config", default="benchmark", help="base config with a synth section (default: benchmark; or demo)"
