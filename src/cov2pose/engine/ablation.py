@@ -49,7 +49,9 @@ STUDIES: dict[str, Study] = {
         variants={
             "full": (),
             "A_euclidean_mlp": ("model.head=mlp",),
-            "B_channel_covariance": ("model.head=channel_spd",),
+            # EfficientNet-Lite0's 1280 channels; the first BiMap goes to 64 (auto: 256) so that ReEig's
+            # eigendecompositions stay affordable on a CPU (the paper gives no intermediate sizes)
+            "B_channel_covariance": ("model.head=channel_spd", "model.spd_dims=[1280,64,16,8,4]"),
             "C_log_tangent_loss": ("model.head=log_tangent", "loss.kind=pose"),
             "euler_spd3": ("model.head=euler_spd", "loss.kind=pose"),
             "gap_mlp": ("model.head=gap_mlp",),
