@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from cov2pose.errors import UserError
@@ -34,15 +35,33 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``cov2pose`` parser; ``parser.commands`` maps each subcommand to its own parser."""
     parser = argparse.ArgumentParser(prog="cov2pose", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    parser.commands = {}
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         module = importlib.import_module(module_name)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
+        parser.commands[name] = p
     return parser
+
+
+def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> argparse.Namespace:
+    """Parse the command line; a subcommand's options may come anywhere among its positional arguments
+    (``cov2pose train demo --resume auto k=v`` = ``cov2pose train --resume auto demo k=v``)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    at = next((i for i, word in enumerate(argv) if not word.startswith("-")), None)
+    if at is None or argv[at] not in parser.commands:
+        return parser.parse_args(argv)  # help, version, no command or an unknown one: argparse's own words
+    if argv[:at]:
+        parser.parse_args(argv[:at])  # --help and --version exit here, anything else is an error
+    # argparse's plain parse ends a positional nargs="*" at the first option; the intermixed parse does not
+    args = parser.commands[argv[at]].parse_intermixed_args(argv[at + 1 :])
+    args.command = argv[at]
+    return args
 
 
 def _version() -> str:
@@ -56,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
 
     tune_glibc_malloc()  # before torch allocates: ~2x faster CPU convolutions here (see cov2pose._malloc)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     if args.command is None:
         parser.print_help()
         return 2
@@ -71,8 +90,16 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def one_line(exc: BaseException) -> str:
-    """The exception's message on one line (YAML and OS errors span several)."""
-    return " ".join(line.strip() for line in str(exc).splitlines() if line.strip()) or type(exc).__name__
+    """The exception's message on one line (YAML and OS errors span several).
+
+    An error raised in a DataLoader worker arrives with the worker's traceback in its message; its last line
+    (``module.Error: message``) is the original message.
+    """
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    if any(line.startswith("Original Traceback") for line in lines):
+        match = re.fullmatch(r"[\w.]+: (.*)", lines[-1])
+        return match.group(1) if match else lines[-1]
+    return " ".join(lines) or type(exc).__name__
 
 
 if __name__ == "__main__":

@@ -140,3 +140,10 @@ def tiny_bop(tmp_path) -> tuple[Path, dict]:
     """(root, truth) of a freshly written tiny BOP dataset named ``tiny``."""
     root = tmp_path / "tiny"
     return root, write_tiny_bop(root)
+
+
+@pytest.fixture(scope="module")
+def tiny_bop_template(tmp_path_factory) -> tuple[Path, dict]:
+    """(root, truth) of a tiny BOP dataset written once per module: copy it before changing it."""
+    root = tmp_path_factory.mktemp("template") / "tiny"
+    return root, write_tiny_bop(root)

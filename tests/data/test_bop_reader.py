@@ -148,10 +148,12 @@ def test_missing_key_names_file_image_and_key(tiny_bop):
     del gt["2"][0]["cam_t_m2c"]  # object 1's annotation
     del gt["1"][1]["cam_R_m2c"]  # object 2's annotation
     path.write_text(json.dumps(gt))
-    with pytest.raises(BOPFormatError, match=r"image 2, annotation 0: missing key 'cam_t_m2c'") as exc:
+    with pytest.raises(
+        BOPFormatError, match=r"scene 1, image 2, instance 0 \(gt index\): missing key 'cam_t_m2c'"
+    ) as exc:
         BOPObjectDataset(root, "test", obj_id=1)
     assert str(path) in str(exc.value)
-    with pytest.raises(BOPFormatError, match=r"image 1, annotation 1: missing key 'cam_R_m2c'"):
+    with pytest.raises(BOPFormatError, match=r"image 1, instance 1 \(gt index\): missing key 'cam_R_m2c'"):
         load_scene(path.parent)  # without an object filter every annotation is parsed
 
 

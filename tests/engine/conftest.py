@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import json
+
+import lightning.pytorch  # noqa: F401  (see below)
+import numpy as np
 import pytest
+
+# Lightning's log handler writes to the sys.stderr of the moment it is first imported: imported here, that is
+# pytest's session-wide capture, not the capsys stream of whichever test happens to import it first (that
+# stream is closed after the test, and its "INFO: ..." lines would mix with the stderr that a test reads)
 
 TINY_OVERRIDES = [
     "data.name=synthetic",
@@ -80,3 +88,82 @@ def tiny_cfg(tiny_dataset, tmp_path):
         )
 
     return make
+
+
+@pytest.fixture
+def untrained_checkpoint(tiny_cfg, tiny_dataset, tmp_path):
+    """A valid checkpoint for object 1 of the tiny dataset, without training (weights at initialisation)."""
+    from cov2pose.engine.checkpoint import save_pose_model
+    from cov2pose.models import build_model
+
+    cfg = tiny_cfg()
+    model = build_model(cfg.model.network())
+    scene = tiny_dataset / "test" / "000000"
+    K = next(iter(json.loads((scene / "scene_camera.json").read_text()).values()))["cam_K"]
+    diameter = json.loads((tiny_dataset / "models" / "models_info.json").read_text())["1"]["diameter"]
+    meta = {
+        "obj_id": 1,
+        "dataset": "synthetic",
+        "K": np.reshape(K, (3, 3)).tolist(),
+        "image_size": [96, 128],
+        "input_size": [64, 96],
+        "config": cfg.to_dict(),
+        "model_config": model.config.to_dict(),
+        "normalizer": {"t_min": [-100.0, -100.0, 200.0], "t_range": [200.0, 200.0, 400.0]},
+        "model_info": {
+            "diameter": diameter,
+            "symmetric": False,
+            "box": {"min_x": -50, "min_y": -40, "min_z": -30, "size_x": 100, "size_y": 80, "size_z": 60},
+        },
+    }
+    return save_pose_model(tmp_path / "ckpt" / "best.safetensors", model, meta)
+
+
+@pytest.fixture
+def tiny_train_argv(tiny_dataset):
+    """``cov2pose train`` arguments for the tiny config (one short epoch), writing to ``out_dir``."""
+
+    def make(out_dir, *overrides: str, root=None) -> list[str]:
+        quick = ["trainer.max_epochs=1", "trainer.limit_train_batches=2", "trainer.limit_val_batches=1"]
+        root = tiny_dataset if root is None else root
+        return [
+            "train",
+            "demo",
+            f"data.root={root}",
+            f"trainer.out_dir={out_dir}",
+            *TINY_OVERRIDES,
+            *quick,
+            "model.trainable_stages=null",
+            "data.cache_features=false",
+            *overrides,
+        ]
+
+    return make
+
+
+@pytest.fixture
+def command_argv(untrained_checkpoint, tiny_dataset):
+    """``cov2pose evaluate`` (on the tiny test split) or ``predict`` (on its images) arguments with the
+    untrained checkpoint, writing to ``out``."""
+
+    def make(command: str, out, *extra: str) -> list[str]:
+        inputs = (
+            ["--data", str(tiny_dataset)]
+            if command == "evaluate"
+            else [str(tiny_dataset / "test" / "000000" / "rgb")]
+        )
+        return [command, str(untrained_checkpoint), *inputs, "--out", str(out), *extra]
+
+    return make
+
+
+@pytest.fixture
+def one_line_error(capsys):
+    """The stderr of a failed ``cov2pose COMMAND``, checked to be one line without a traceback."""
+
+    def read(command: str) -> str:
+        err = capsys.readouterr().err.strip()
+        assert err.startswith(f"cov2pose {command}: ") and "\n" not in err and "Traceback" not in err, err
+        return err
+
+    return read

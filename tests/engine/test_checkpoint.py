@@ -75,7 +75,8 @@ def test_tensor_only_torch_checkpoint_loads(tmp_path):
         {"state_dict": {"model.w": torch.ones(2)}, "cov2pose": {"format": "cov2pose-model", "obj_id": 1}},
         path,
     )
-    state, meta = load_state_dict(path)
+    with pytest.warns(UserWarning, match="no SHA-256 digest"):  # written without cov2pose's digest
+        state, meta = load_state_dict(path)
     assert torch.equal(state["w"], torch.ones(2)) and meta["obj_id"] == 1
 
 
@@ -130,3 +131,64 @@ def test_best_export_follows_model_checkpoints_best_score_and_survives_resume(tm
     legacy = SafeExport(tmp_path, checkpoints)
     legacy.load_state_dict({"best_loss": 1.0})  # the state 0.1.0 wrote
     assert legacy.exported_best == 1.0
+
+
+def _flip_a_weight_byte(path, tensor_name):
+    """Flip one byte inside the data of ``tensor_name`` (safetensors: 8-byte length, JSON header, data)."""
+    data = bytearray(path.read_bytes())
+    header_len = int.from_bytes(data[:8], "little")
+    begin, _ = json.loads(data[8 : 8 + header_len])[tensor_name]["data_offsets"]
+    data[8 + header_len + begin + 1] ^= 0x10
+    path.write_bytes(bytes(data))
+
+
+def test_a_flipped_byte_in_the_weights_is_refused(tmp_path):
+    from cov2pose.engine.checkpoint import CorruptCheckpointError
+
+    net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Linear(4, 2))
+    path = save_pose_model(tmp_path / "best.safetensors", net, _meta())
+    _flip_a_weight_byte(path, "1.weight")
+    read_metadata(path)  # the metadata is intact
+    with pytest.raises(
+        CorruptCheckpointError, match=r"best.safetensors: the tensors do not match the SHA-256"
+    ):
+        load_state_dict(path)
+
+
+def test_a_checkpoint_written_before_digests_loads_with_one_warning(tmp_path):
+    from safetensors.torch import save_file
+
+    from cov2pose.engine.checkpoint import FORMAT, METADATA_KEY
+
+    weights = {"w": torch.arange(6.0).reshape(2, 3)}
+    path = tmp_path / "old.safetensors"
+    save_file(weights, str(path), metadata={METADATA_KEY: json.dumps({"format": FORMAT, **_meta()})})
+    with pytest.warns(UserWarning, match="old.safetensors: no SHA-256 digest") as record:
+        state, _ = load_state_dict(path)
+        load_state_dict(path)  # once per file
+    assert len(record) == 1 and torch.equal(state["w"], weights["w"])
+
+
+def test_a_flipped_byte_in_a_lightning_checkpoint_is_refused(tmp_path):
+    from cov2pose.engine.checkpoint import (
+        DIGEST_KEY,
+        CorruptCheckpointError,
+        lightning_checkpoint_digest,
+    )
+
+    ckpt = {
+        "state_dict": {"model.w": torch.arange(300, dtype=torch.float32)},
+        "optimizer_states": [{"state": {0: {"exp_avg": torch.ones(300)}}, "param_groups": []}],
+        "cov2pose": {"format": "cov2pose-model", "obj_id": 1},
+    }
+    ckpt[DIGEST_KEY] = lightning_checkpoint_digest(ckpt)
+    good, bad = tmp_path / "good.ckpt", tmp_path / "bad.ckpt"
+    torch.save(ckpt, good)
+    assert torch.equal(load_state_dict(good)[0]["w"], ckpt["state_dict"]["model.w"])
+    data = bytearray(good.read_bytes())
+    raw = ckpt["optimizer_states"][0]["state"][0]["exp_avg"].numpy().tobytes()
+    at = data.find(raw)  # torch stores tensor bytes uncompressed in its zip archive
+    data[at + 5] ^= 0x01
+    bad.write_bytes(bytes(data))
+    with pytest.raises(CorruptCheckpointError, match="bad.ckpt: the tensors do not match"):
+        load_state_dict(bad)

@@ -45,5 +45,6 @@ def test_demo_quick_writes_every_output(tmp_path):
         env=env,
         timeout=120,
     )
-    assert proc.returncode == 2 and "not written by `cov2pose demo`" in proc.stderr
+    assert proc.returncode == 2 and "not of `cov2pose demo`" in proc.stderr
+    assert "nothing was changed" in proc.stderr
     assert (foreign / "notes.txt").read_text() == "keep me"

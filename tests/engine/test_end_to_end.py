@@ -107,8 +107,9 @@ def _weights(path):
 
 
 def test_resumed_run_continues_where_it_stopped(tiny_cfg, tmp_path):
-    # the paper's path: the backbone trains too; a 1 + 1 epoch run must equal a 2 epoch run
-    extra = ["trainer.limit_train_batches=3"]
+    # the paper's path: the backbone trains too, on augmented images; a 1 + 1 epoch run must equal a 2 epoch
+    # run (the augmentation of each sample is drawn from the epoch and its index, not from a worker's stream)
+    extra = ["trainer.limit_train_batches=3", "data.augment=true", "data.num_workers=1"]
     [full] = train(tiny_cfg(f"trainer.out_dir={tmp_path / 'full'}", "trainer.max_epochs=2", *extra))
     [first] = train(tiny_cfg(f"trainer.out_dir={tmp_path / 'split'}", "trainer.max_epochs=1", *extra))
     [second] = train(
@@ -146,12 +147,32 @@ def test_interrupt_leaves_a_resumable_checkpoint(tiny_cfg, how):
     [stopped] = train(cfg, callbacks=[_SendAt(7, how)])
     assert signal.getsignal(signal.SIGTERM) == previous  # Lightning's handler is removed again
     assert stopped.status == "interrupted" and "trainer.resume=auto" in stopped.message
-    ckpt = stopped.run_dir / "checkpoints" / "last.ckpt"
-    assert torch.load(ckpt, weights_only=True)["global_step"] == 7
+    ckpts = stopped.run_dir / "checkpoints"
+    assert torch.load(ckpts / "interrupted.ckpt", weights_only=True)["global_step"] == 7
+    steps_per_epoch = -(-read_metadata(stopped.last)["train_size"] // cfg.trainer.batch_size)
+    assert torch.load(ckpts / "last.ckpt", weights_only=True)["global_step"] == steps_per_epoch
     [resumed] = train(apply_overrides(cfg, ["trainer.resume=auto"]))
     assert resumed.status == "finished"
-    steps_per_epoch = -(-read_metadata(resumed.last)["train_size"] // cfg.trainer.batch_size)
     assert read_metadata(resumed.last)["global_step"] == 2 * steps_per_epoch
+
+
+def test_a_run_interrupted_mid_epoch_resumes_to_the_uninterrupted_result(tiny_cfg, tmp_path):
+    extra = ["trainer.max_epochs=3", "model.freeze_backbone=true", "data.cache_features=true"]
+    [full] = train(tiny_cfg(f"trainer.out_dir={tmp_path / 'full'}", *extra))
+    steps_per_epoch = -(-read_metadata(full.last)["train_size"] // 4)  # batch size 4
+    split = tiny_cfg(f"trainer.out_dir={tmp_path / 'split'}", *extra)
+    [stopped] = train(split, callbacks=[_SendAt(steps_per_epoch + 2, "sigterm")])  # inside the second epoch
+    assert stopped.status == "interrupted"
+    clean = torch.load(stopped.run_dir / "checkpoints" / "last.ckpt", weights_only=True)
+    assert clean["global_step"] == steps_per_epoch  # the end-of-epoch checkpoint is not overwritten
+    [resumed] = train(tiny_cfg(f"trainer.out_dir={tmp_path / 'split'}", *extra, "trainer.resume=auto"))
+    assert resumed.status == full.status == "finished"
+    state_full, meta_full = _weights(full.last)
+    state_resumed, meta_resumed = _weights(resumed.last)
+    assert meta_resumed["global_step"] == meta_full["global_step"] == 3 * steps_per_epoch
+    assert meta_resumed["metrics"]["val/loss"] == pytest.approx(meta_full["metrics"]["val/loss"], rel=1e-6)
+    for key, value in state_full.items():
+        torch.testing.assert_close(state_resumed[key], value, rtol=1e-5, atol=1e-6, msg=key)
 
 
 class _Poison(pl.Callback):

@@ -12,38 +12,9 @@ import torch
 from PIL import Image
 
 from cov2pose.cli import main
-from cov2pose.engine.checkpoint import save_pose_model
 from cov2pose.engine.evaluation import evaluate
 from cov2pose.engine.prediction import predict
 from cov2pose.engine.training import train
-
-
-@pytest.fixture
-def untrained_checkpoint(tiny_cfg, tiny_dataset, tmp_path):
-    """A valid checkpoint for object 1 of the tiny dataset, without training (weights at initialisation)."""
-    from cov2pose.models import build_model
-
-    cfg = tiny_cfg()
-    model = build_model(cfg.model.network())
-    scene = tiny_dataset / "test" / "000000"
-    K = next(iter(json.loads((scene / "scene_camera.json").read_text()).values()))["cam_K"]
-    diameter = json.loads((tiny_dataset / "models" / "models_info.json").read_text())["1"]["diameter"]
-    meta = {
-        "obj_id": 1,
-        "dataset": "synthetic",
-        "K": np.reshape(K, (3, 3)).tolist(),
-        "image_size": [96, 128],
-        "input_size": [64, 96],
-        "config": cfg.to_dict(),
-        "model_config": model.config.to_dict(),
-        "normalizer": {"t_min": [-100.0, -100.0, 200.0], "t_range": [200.0, 200.0, 400.0]},
-        "model_info": {
-            "diameter": diameter,
-            "symmetric": False,
-            "box": {"min_x": -50, "min_y": -40, "min_z": -30, "size_x": 100, "size_y": 80, "size_z": 60},
-        },
-    }
-    return save_pose_model(tmp_path / "ckpt" / "best.safetensors", model, meta)
 
 
 def _copy_dataset(src, dst):
@@ -98,7 +69,7 @@ def test_dataset_without_K_is_refused_before_training(tiny_cfg, tiny_dataset, tm
     for entry in cameras.values():
         del entry["cam_K"]
     cam_file.write_text(json.dumps(cameras))
-    with pytest.raises(ValueError, match=r"scene_camera.json: image 0: missing key 'cam_K'"):
+    with pytest.raises(ValueError, match=r"scene_camera.json: scene 0, image 0: missing key 'cam_K'"):
         train(tiny_cfg(f"data.root={root}"))
     assert not (tmp_path / "run").exists() or not list((tmp_path / "run").rglob("*.safetensors"))
 

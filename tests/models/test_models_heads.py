@@ -81,7 +81,7 @@ def test_head_shapes_rotations_and_loss(name, dtype):
     head = build_head(name, shape, dtype=dtype)
     features = _features((3, *shape)).requires_grad_(True)
     out = head(features)
-    assert set(out) == {"R", "t", "u", "v", "spd"}
+    assert set(out) == {"R", "t", "u", "v", "spd", "valid"}
     assert out["R"].shape == (3, 3, 3) and out["t"].shape == (3, 3)
     assert out["R"].dtype == torch.float32 and out["t"].dtype == torch.float32
     _assert_rotations(out["R"])

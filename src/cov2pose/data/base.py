@@ -23,32 +23,40 @@ class ImageReadError(OSError):
     """An image file exists (or should) but cannot be decoded."""
 
 
-def read_rgb(path: str | os.PathLike) -> np.ndarray:
-    """Decode a png/jpg file into a uint8 (H, W, 3) array (grey images are replicated to 3 channels)."""
+def _read(path: str | os.PathLike, read: Callable, kind: str, action: str):
+    """``read(PIL image)`` of the file at ``path``; a missing or undecodable file raises naming it."""
     from PIL import Image, UnidentifiedImageError
 
     try:
         with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
+            return read(im)
     except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: image file not found") from None
+        raise FileNotFoundError(f"{path}: {kind} file not found") from None
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
-        raise ImageReadError(
-            f"{path}: cannot decode the image ({exc}); expected a readable png or jpg"
-        ) from exc
+        raise ImageReadError(f"{path}: cannot {action} ({exc}); expected a readable png or jpg") from exc
+
+
+def read_rgb(path: str | os.PathLike) -> np.ndarray:
+    """Decode a png/jpg file into a uint8 (H, W, 3) array (grey images are replicated to 3 channels)."""
+    return _read(
+        path, lambda im: np.asarray(im.convert("RGB"), dtype=np.uint8).copy(), "image", "decode the image"
+    )
 
 
 def read_mask(path: str | os.PathLike) -> np.ndarray:
     """A BOP mask png (0/255) as a uint8 (H, W) array in {0, 1}."""
-    from PIL import Image
+    return _read(
+        path, lambda im: (np.asarray(im.convert("L")) > 0).astype(np.uint8), "mask", "decode the mask"
+    )
 
-    try:
-        with Image.open(path) as im:
-            return (np.asarray(im.convert("L")) > 0).astype(np.uint8)
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: mask file not found") from None
-    except OSError as exc:
-        raise ImageReadError(f"{path}: cannot decode the mask ({exc}); expected a readable png") from exc
+
+def read_image_size(path: str | os.PathLike) -> tuple[int, int]:
+    """(H, W) of an image from its header (no decoding); ImageReadError naming the file if unreadable."""
+    return _read(path, lambda im: (int(im.height), int(im.width)), "image", "read the image header")
+
+
+class ImageSizeError(ValueError):
+    """An image of a dataset has another size than the dataset's images (its first one)."""
 
 
 def image_header_ok(path: str | os.PathLike) -> bool:
@@ -70,6 +78,10 @@ class PoseSampleDataset(Dataset):
     decode later are replaced by the next readable record; both are counted in ``num_skipped`` and listed in
     ``skipped_paths`` (counted in the process that met them: DataLoader workers keep their own counts).
     Without it an unreadable image raises :class:`ImageReadError` naming the file.
+
+    Every image must have the size of the dataset's first image (:attr:`image_size`, read from its header):
+    one dataset is one camera, whose K and image size a trained network depends on. A sample of another size
+    raises :class:`ImageSizeError` naming the file, with or without ``skip_bad``.
     """
 
     def __init__(self, transform: Callable[[dict], dict] | None = None, skip_bad: bool = False):
@@ -77,6 +89,7 @@ class PoseSampleDataset(Dataset):
         self.skip_bad = bool(skip_bad)
         self.skipped_paths: list[str] = []
         self._records: list = []
+        self._image_size: tuple[int, int] | None = None
 
     @property
     def num_skipped(self) -> int:
@@ -84,6 +97,25 @@ class PoseSampleDataset(Dataset):
 
     def __len__(self) -> int:
         return len(self._records)
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(H, W) of every image of this dataset: the first one's, read from its header on first use."""
+        if self._image_size is None:
+            if not self._records:
+                raise ValueError("image_size: the dataset has no samples")
+            self._image_size = read_image_size(self._record_path(self._records[0]))
+        return self._image_size
+
+    def _check_image_size(self, image: np.ndarray, path: str | os.PathLike) -> None:
+        """ImageSizeError naming ``path`` unless ``image`` (H, W, ...) has the dataset's image_size."""
+        size = tuple(image.shape[:2])
+        if size != self.image_size:
+            (h, w), (h0, w0) = size, self.image_size
+            raise ImageSizeError(
+                f"{path}: image is {w}x{h} (WxH) but this dataset's images are {w0}x{h0} "
+                f"(its first, {self._record_path(self._records[0])}); expected one image size per dataset"
+            )
 
     def _record_path(self, record) -> str:
         return str(record.image_path)
@@ -142,6 +174,7 @@ class PoseSampleDataset(Dataset):
                 if path not in self.skipped_paths:
                     self.skipped_paths.append(path)
                 continue
+            self._check_image_size(sample["image"], self._record_path(record))
             return self.transform(sample) if self.transform is not None else sample
         raise ImageReadError(f"none of the {n} images of this dataset could be read (skip_bad=True)")
 

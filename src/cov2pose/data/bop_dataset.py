@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from torch.utils.data import Subset
 
-from cov2pose.data.base import PoseSampleDataset, pose_sample, read_mask, read_rgb
+from cov2pose.data.base import ImageSizeError, PoseSampleDataset, pose_sample, read_mask, read_rgb
 from cov2pose.data.bop_io import GTInstance, Scene, list_scene_ids, load_scene, load_test_targets
 
 
@@ -119,8 +119,14 @@ class BOPObjectDataset(PoseSampleDataset):
 
     def _load(self, record: _Record) -> dict:
         image = read_rgb(record.image_path)
+        self._check_image_size(image, record.image_path)  # before the mask is compared with it
         mask_path = record.scene.mask_visib_path(record.instance.im_id, record.instance.gt_id)
         mask = read_mask(mask_path) if mask_path.is_file() else None
+        if mask is not None and mask.shape != image.shape[:2]:
+            raise ImageSizeError(
+                f"{mask_path}: mask is {mask.shape[1]}x{mask.shape[0]} (WxH) but its image "
+                f"{record.image_path} is {image.shape[1]}x{image.shape[0]}; expected the image's size"
+            )
         inst = record.instance
         return pose_sample(
             image,

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cov2pose.data.checks import intrinsics_problem, rotation_problem, translation_problem
+
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg")
 
 
@@ -51,15 +53,18 @@ def _int_keyed(content, path: Path, expected: str) -> dict[int, object]:
     return out
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _numbers(entry: dict, key: str, count: int, path: Path, where: str, meaning: str) -> np.ndarray:
     if not isinstance(entry, dict) or key not in entry:
         raise BOPFormatError(f"{path}: {where}: missing key '{key}' (expected {count} numbers: {meaning})")
-    try:
-        values = np.asarray(entry[key], dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise BOPFormatError(
-            f"{path}: {where}: '{key}' is not numeric (expected {count} numbers: {meaning})"
-        ) from None
+    raw = entry[key]
+    items = raw if isinstance(raw, list) else [raw]
+    if not all(_is_number(x) for x in items):  # JSON true / "1" / nested lists are not numbers
+        raise BOPFormatError(f"{path}: {where}: '{key}' is not numeric (expected {count} numbers: {meaning})")
+    values = np.asarray(items, dtype=np.float64).reshape(-1)
     if values.size != count or not np.all(np.isfinite(values)):
         raise BOPFormatError(
             f"{path}: {where}: '{key}' has {values.size} values"
@@ -67,6 +72,18 @@ def _numbers(entry: dict, key: str, count: int, path: Path, where: str, meaning:
             f", expected {count} finite numbers: {meaning}"
         )
     return values
+
+
+def _integer(entry, key: str, path: Path, where: str, minimum: int = 0) -> int:
+    """``entry[key]`` as an int >= ``minimum`` (an integral JSON number), else BOPFormatError naming it."""
+    value = entry.get(key) if isinstance(entry, dict) else None
+    if not isinstance(entry, dict) or key not in entry:
+        raise BOPFormatError(f"{path}: {where}: missing key '{key}' (expected an integer)")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise BOPFormatError(f"{path}: {where}: '{key}' = {value!r}; expected an integer")
+    if value != int(value) or value < minimum:
+        raise BOPFormatError(f"{path}: {where}: '{key}' = {value!r}; expected an integer >= {minimum}")
+    return int(value)
 
 
 # ---------------------------------------------------------------- models
@@ -82,6 +99,9 @@ def find_models_dir(root: str | os.PathLike, prefer_eval: bool = False) -> Path:
     raise FileNotFoundError(f"{root}: no models/ or models_eval/ folder; expected a BOP dataset root")
 
 
+_BOX_KEYS = ("min_x", "min_y", "min_z", "size_x", "size_y", "size_z")
+
+
 def load_models_info(root: str | os.PathLike, models_dir: str | os.PathLike | None = None) -> dict[int, dict]:
     """``models_info.json`` as ``{obj_id: info}``; every entry must have a positive ``diameter`` (mm).
 
@@ -93,11 +113,38 @@ def load_models_info(root: str | os.PathLike, models_dir: str | os.PathLike | No
     info = _int_keyed(load_json(path, expected), path, expected)
     for obj_id, entry in info.items():
         diameter = entry.get("diameter") if isinstance(entry, dict) else None
-        if not isinstance(diameter, (int, float)) or not np.isfinite(diameter) or diameter <= 0:
+        if not _is_number(diameter) or not np.isfinite(diameter) or diameter <= 0:
             raise BOPFormatError(
                 f"{path}: object {obj_id}: expected a positive number 'diameter' (mm), got {diameter!r}"
             )
+        for key in _BOX_KEYS:
+            value = entry.get(key)
+            if key in entry and not (_is_number(value) and np.isfinite(value)):
+                raise BOPFormatError(
+                    f"{path}: object {obj_id}: expected a finite number '{key}' (mm), got {value!r}"
+                )
+        _check_symmetries(entry, path, f"object {obj_id}")
     return info
+
+
+def _check_symmetries(entry: dict, path: Path, where: str) -> None:
+    """BOP's symmetries: discrete ones as 16 numbers (a row-major 4x4 transform), continuous ones as
+    {axis (3), offset (3)}."""
+    discrete, continuous = entry.get("symmetries_discrete", []), entry.get("symmetries_continuous", [])
+    meaning = "a list of 16 numbers (row-major 4x4 transforms)"
+    if not isinstance(discrete, list):
+        raise BOPFormatError(f"{path}: {where}: expected 'symmetries_discrete' as {meaning}")
+    for i, transform in enumerate(discrete):
+        _numbers(
+            {"t": transform}, "t", 16, path, f"{where}, symmetries_discrete {i}", "a row-major 4x4 transform"
+        )
+    if not isinstance(continuous, list):
+        raise BOPFormatError(
+            f"{path}: {where}: expected 'symmetries_continuous' as a list of {{axis, offset}}"
+        )
+    for i, symmetry in enumerate(continuous):
+        for key in ("axis", "offset"):
+            _numbers(symmetry, key, 3, path, f"{where}, symmetries_continuous {i}", f"the symmetry's {key}")
 
 
 def load_model_points(
@@ -116,11 +163,34 @@ def load_model_points(
     try:
         geometry = trimesh.load(path, process=False, force="mesh")
         points = np.asarray(geometry.vertices, dtype=np.float64)
+        faces = len(getattr(geometry, "faces", ()))
     except Exception as exc:  # trimesh raises many types for broken files
         raise BOPFormatError(f"{path}: cannot read PLY vertices ({exc})") from exc
     if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
         raise BOPFormatError(f"{path}: expected at least one 3D vertex, got an array of shape {points.shape}")
+    declared = _ply_element_counts(path)
+    # trimesh reads what is there: a truncated body gives fewer vertices, or fewer faces (quads become two)
+    if declared.get("vertex", len(points)) != len(points) or declared.get("face", 0) > faces:
+        raise BOPFormatError(
+            f"{path}: the header declares {declared.get('vertex')} vertices and {declared.get('face', 0)} "
+            f"faces but {len(points)} and {faces} were read (a truncated file?)"
+        )
+    if not np.isfinite(points).all():
+        bad = int((~np.isfinite(points)).any(axis=1).sum())
+        raise BOPFormatError(f"{path}: {bad} of {len(points)} vertices have non-finite coordinates")
     return points
+
+
+def _ply_element_counts(path: Path) -> dict[str, int]:
+    """``{name: N}`` of the header lines ``element NAME N`` of a PLY file."""
+    with open(path, "rb") as f:
+        header = f.read(64 * 1024).split(b"end_header", 1)[0]
+    counts = {}
+    for line in header.splitlines():
+        words = line.split()
+        if len(words) == 3 and words[0] == b"element" and words[2].isdigit():
+            counts[words[1].decode("ascii", "replace")] = int(words[2])
+    return counts
 
 
 # ---------------------------------------------------------------- test targets
@@ -137,11 +207,10 @@ def load_test_targets(
         raise BOPFormatError(f"{path}: expected {expected}, got {type(content).__name__}")
     targets: dict[tuple[int, int], dict[int, int]] = {}
     for i, entry in enumerate(content):
-        try:
-            key = (int(entry["scene_id"]), int(entry["im_id"]))
-            targets.setdefault(key, {})[int(entry["obj_id"])] = int(entry["inst_count"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise BOPFormatError(f"{path}: entry {i}: {exc!r}; expected {expected}") from None
+        scene_id, im_id, obj_id = (
+            _integer(entry, k, path, f"entry {i}") for k in ("scene_id", "im_id", "obj_id")
+        )
+        targets.setdefault((scene_id, im_id), {})[obj_id] = _integer(entry, "inst_count", path, f"entry {i}")
     return targets
 
 
@@ -221,6 +290,9 @@ def load_scene(scene_dir: str | os.PathLike, obj_id: int | None = None) -> Scene
     checked for an ``obj_id``), which keeps large pbr scenes (thousands of annotations) fast to index.
     """
     scene_dir = Path(scene_dir)
+    if not scene_dir.name.isdigit():
+        raise ValueError(f"{scene_dir}: expected a scene folder named by its integer id (e.g. 000001)")
+    scene_id = int(scene_dir.name)
     gt_path = scene_dir / "scene_gt.json"
     cam_path = scene_dir / "scene_camera.json"
     info_path = scene_dir / "scene_gt_info.json"
@@ -235,9 +307,7 @@ def load_scene(scene_dir: str | os.PathLike, obj_id: int | None = None) -> Scene
     _check_same_ids(scene_gt, gt_path, scene_info, info_path)
 
     cam_K = {
-        im_id: _numbers(entry, "cam_K", 9, cam_path, f"image {im_id}", "row-major 3x3 intrinsics").reshape(
-            3, 3
-        )
+        im_id: _camera(entry, cam_path, f"scene {scene_id}, image {im_id}")
         for im_id, entry in scene_cam.items()
     }
     instances = []
@@ -252,18 +322,42 @@ def load_scene(scene_dir: str | os.PathLike, obj_id: int | None = None) -> Scene
                 "the second; expected one scene_gt_info entry per scene_gt entry"
             )
         for gt_id, (gt, info) in enumerate(zip(gts, infos, strict=True)):
-            where = f"image {im_id}, annotation {gt_id}"
-            if not isinstance(gt, dict) or "obj_id" not in gt:
-                raise BOPFormatError(
-                    f"{gt_path}: {where}: missing key 'obj_id' (expected an integer object id)"
-                )
-            if obj_id is not None and int(gt["obj_id"]) != obj_id:
-                continue
-            R = _numbers(gt, "cam_R_m2c", 9, gt_path, where, "row-major 3x3 rotation").reshape(3, 3)
-            t = _numbers(gt, "cam_t_m2c", 3, gt_path, where, "translation in mm")
-            visib = _numbers(info, "visib_fract", 1, info_path, where, "visible fraction in [0, 1]")[0]
-            instances.append(GTInstance(im_id, gt_id, int(gt["obj_id"]), R, t, float(visib)))
-    return Scene(scene_dir=scene_dir, scene_id=int(scene_dir.name), cam_K=cam_K, instances=instances)
+            where = f"scene {scene_id}, image {im_id}, instance {gt_id} (gt index)"
+            gt_obj_id = _integer(gt, "obj_id", gt_path, where, minimum=1)
+            if obj_id is None or gt_obj_id == obj_id:
+                R, t = _pose(gt, gt_path, where)
+                visib = _visible_fraction(info, info_path, where)
+                instances.append(GTInstance(im_id, gt_id, gt_obj_id, R, t, visib))
+    return Scene(scene_dir=scene_dir, scene_id=scene_id, cam_K=cam_K, instances=instances)
+
+
+def _camera(entry, path: Path, where: str) -> np.ndarray:
+    """The (3, 3) ``cam_K`` of one scene_camera.json entry, a valid pinhole matrix."""
+    K = _numbers(entry, "cam_K", 9, path, where, "row-major 3x3 intrinsics").reshape(3, 3)
+    problem = intrinsics_problem(K)
+    if problem is not None:
+        raise BOPFormatError(f"{path}: {where}: 'cam_K' = {K.reshape(-1).tolist()}: {problem}")
+    return K
+
+
+def _pose(gt, path: Path, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) of one scene_gt.json entry: a rotation, and a translation in front of the camera."""
+    R = _numbers(gt, "cam_R_m2c", 9, path, where, "row-major 3x3 rotation").reshape(3, 3)
+    t = _numbers(gt, "cam_t_m2c", 3, path, where, "translation in mm")
+    for name, value, problem in (
+        ("cam_R_m2c", R, rotation_problem(R)),
+        ("cam_t_m2c", t, translation_problem(t)),
+    ):
+        if problem is not None:
+            raise BOPFormatError(f"{path}: {where}: '{name}' = {value.reshape(-1).tolist()}: {problem}")
+    return R, t
+
+
+def _visible_fraction(info, path: Path, where: str) -> float:
+    visib = float(_numbers(info, "visib_fract", 1, path, where, "visible fraction in [0, 1]")[0])
+    if not 0.0 <= visib <= 1.0:
+        raise BOPFormatError(f"{path}: {where}: 'visib_fract' = {visib:g}; expected a value in [0, 1]")
+    return visib
 
 
 def _check_same_ids(a: dict, a_path: Path, b: dict, b_path: Path) -> None:

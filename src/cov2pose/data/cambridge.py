@@ -24,6 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cov2pose.data.base import PoseSampleDataset, number_in_name, pose_sample, read_rgb
+from cov2pose.data.checks import intrinsics_problem
 
 HEADER_LINES = 3
 
@@ -95,8 +96,11 @@ class CambridgeLandmarksDataset(PoseSampleDataset):
             self.K = np.zeros((3, 3))
         else:
             self.K = np.asarray(intrinsics, dtype=np.float64)
-            if self.K.shape != (3, 3) or not np.all(np.isfinite(self.K)):
-                raise ValueError(f"intrinsics: expected a finite (3, 3) matrix, got shape {self.K.shape}")
+            problem = intrinsics_problem(self.K)
+            if problem is not None:
+                raise ValueError(
+                    f"intrinsics: {problem}; expected the (3, 3) pinhole K of the original images"
+                )
         records = read_cambridge_split(self.root / f"dataset_{split}.txt")
         self._keep_listed(records, f"dataset_{split}.txt", self.root, split)
 

@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from cov2pose.data.base import PoseSampleDataset, number_in_name, pose_sample, read_rgb
 from cov2pose.data.bop_io import load_json
+from cov2pose.data.checks import intrinsics_problem, translation_problem
 
 SPLITS = {
     "synthetic/train": ("synthetic", "train.json"),
@@ -58,6 +59,9 @@ def load_speedplus_camera(root: str | os.PathLike) -> tuple[np.ndarray, np.ndarr
         ) from None
     if not (np.all(np.isfinite(K)) and np.all(np.isfinite(dist))):
         raise ValueError(f"{path}: camera parameters contain non-finite numbers")
+    problem = intrinsics_problem(K)
+    if problem is not None:
+        raise ValueError(f"{path}: camera matrix {K.tolist()}: {problem}")
     return K, dist
 
 
@@ -83,6 +87,9 @@ def read_speedplus_labels(path: str | os.PathLike, images_dir: str | os.PathLike
             r = np.asarray(entry["r_Vo2To_vbs_true"], dtype=np.float64).reshape(3)
             if not (np.all(np.isfinite(q)) and np.all(np.isfinite(r))) or np.linalg.norm(q) < 1e-9:
                 raise ValueError("non-finite pose or zero quaternion")
+            problem = translation_problem(r)
+            if problem is not None:
+                raise ValueError(f"r_Vo2To_vbs_true = {r.tolist()}: {problem}")
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{path}: entry {i}: {exc!r}; expected {expected}") from None
         records.append(SpeedRecord(images_dir / name, q / np.linalg.norm(q), r))

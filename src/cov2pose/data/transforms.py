@@ -94,13 +94,20 @@ def _shift_hue(image: torch.Tensor, shift: float) -> torch.Tensor:
     return torch.einsum("ij,jhw->ihw", torch.as_tensor(m, dtype=image.dtype), image)
 
 
+def _worker_id() -> int:
+    info = torch.utils.data.get_worker_info()
+    return -1 if info is None else info.id
+
+
 class PhotometricAugmentation:
     """Colour jitter, Gaussian blur and Gaussian noise on a float (3, H, W) image in [0, 1]; no geometric
     change.
 
     Each call draws its parameters from its own numpy Generator. With ``seed`` set the stream is reproducible:
     it is seeded with ``(seed, worker id)`` on first use in each DataLoader worker, so workers differ from
-    each other but every run repeats. ``seed=None`` uses fresh OS entropy.
+    each other but every run repeats; :meth:`seed_for` seeds it per sample instead (the training loader
+    does, with the epoch and the sample's index, so that a resumed run augments as an uninterrupted one).
+    ``seed=None`` uses fresh OS entropy.
     """
 
     def __init__(
@@ -135,12 +142,18 @@ class PhotometricAugmentation:
         self._rng_worker: int | None = None
 
     def _generator(self) -> np.random.Generator:
-        info = torch.utils.data.get_worker_info()
-        worker = -1 if info is None else info.id
+        worker = _worker_id()
         if self._rng is None or self._rng_worker != worker:
             self._rng = np.random.default_rng(None if self.seed is None else [self.seed, worker + 1])
             self._rng_worker = worker
         return self._rng
+
+    def seed_for(self, key: Sequence[int]) -> None:
+        """Draw the next image's parameters from ``(seed, *key)`` (e.g. epoch and sample index) instead of the
+        worker's stream: the same key gives the same augmentation in any worker, and after a resume."""
+        if self.seed is not None:
+            self._rng = np.random.default_rng([self.seed, *(int(k) for k in key)])
+            self._rng_worker = _worker_id()
 
     def __call__(self, image: torch.Tensor) -> torch.Tensor:
         rng = self._generator()

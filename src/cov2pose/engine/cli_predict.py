@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -14,12 +15,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
 
 
 def run(args: argparse.Namespace) -> int:
     from cov2pose.engine.prediction import predict
 
     options = {"vis_dir": args.vis, "batch_size": args.batch_size, "device": args.device}
-    rows = predict(args.checkpoint, args.inputs, args.out, **options)
+    rows = predict(args.checkpoint, args.inputs, args.out, overwrite=args.overwrite, **options)
     print(f"wrote {len(rows)} poses to {args.out}" + (f" and pictures to {args.vis}" if args.vis else ""))
+    degenerate = sum(not row["valid"] for row in rows)
+    if degenerate:
+        print(
+            f"cov2pose predict: {degenerate} of {len(rows)} poses have a degenerate rotation (the network's "
+            "6D output had no direction): a fallback rotation with score 0",
+            file=sys.stderr,
+        )
     return 0

@@ -11,7 +11,7 @@ loss, a fraction of the cost on a CPU.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -83,17 +83,11 @@ def first_sample_info(dataset) -> dict[str, Any]:
 
 def check_intrinsics(K: np.ndarray, where: str) -> None:
     """A finite pinhole K with positive focal lengths, else ValueError naming ``where``."""
-    K = np.asarray(K, dtype=np.float64)
-    if (
-        K.shape != (3, 3)
-        or not np.isfinite(K).all()
-        or K[0, 0] <= 0
-        or K[1, 1] <= 0
-        or abs(K[2, 2] - 1) > 1e-6
-    ):
-        raise ValueError(
-            f"{where}: no valid camera intrinsics K (expected a 3x3 pinhole matrix, got {K.tolist()})"
-        )
+    from cov2pose.data.checks import intrinsics_problem
+
+    problem = intrinsics_problem(K)
+    if problem is not None:
+        raise ValueError(f"{where}: no valid camera intrinsics K ({problem}; got {np.asarray(K).tolist()})")
 
 
 class _DropKeys:
@@ -126,11 +120,18 @@ class CachedFeatureDataset(Dataset):
 class EpochShuffleSampler(torch.utils.data.Sampler):
     """A random order drawn from (seed, epoch): a resumed run sees the same batches as an uninterrupted one.
 
-    Lightning calls ``set_epoch`` at the start of every epoch.
+    Lightning calls ``set_epoch`` at the start of every epoch, but only after the first ``iter()`` of a
+    loader with workers, which already draws the order: ``epoch_of`` (the epoch Lightning is in), if given,
+    is asked at each ``iter()`` instead, so that a run resumed at epoch e starts with epoch e's order. With
+    ``keyed`` it yields ``(epoch, index)`` pairs, for a :class:`EpochKeyedSubset` that seeds each sample's
+    augmentation with them.
     """
 
-    def __init__(self, size: int, seed: int = 0):
-        self.size, self.seed, self.epoch = int(size), int(seed), 0
+    def __init__(
+        self, size: int, seed: int = 0, keyed: bool = False, epoch_of: Callable[[], int] | None = None
+    ):
+        self.size, self.seed, self.epoch, self.keyed = int(size), int(seed), 0, bool(keyed)
+        self.epoch_of = epoch_of
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
@@ -139,8 +140,29 @@ class EpochShuffleSampler(torch.utils.data.Sampler):
         return self.size
 
     def __iter__(self):
-        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
-        return iter(torch.randperm(self.size, generator=generator).tolist())
+        epoch = self.epoch if self.epoch_of is None else int(self.epoch_of())
+        generator = torch.Generator().manual_seed(self.seed * 1_000_003 + epoch)
+        order = torch.randperm(self.size, generator=generator).tolist()
+        return iter([(epoch, i) for i in order] if self.keyed else order)
+
+
+class EpochKeyedSubset(Dataset):
+    """``Subset(dataset, indices)`` whose items may be asked for as ``(epoch, i)``: the augmentation of that
+    sample is then drawn from (seed, epoch, i), so it does not depend on the worker that loads it nor on
+    where a run was resumed. A plain index (DDP's sampler) uses the augmentation's own stream."""
+
+    def __init__(self, dataset, indices: Sequence[int], augmentation):
+        self.dataset, self.indices, self.augmentation = dataset, list(indices), augmentation
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, key):
+        if isinstance(key, tuple):
+            epoch, key = key
+            if self.augmentation is not None:
+                self.augmentation.seed_for((epoch, key))
+        return self.dataset[self.indices[key]]
 
 
 def _collate_cached(batch):
@@ -182,6 +204,7 @@ class PoseDataModule(pl.LightningDataModule):
             raise ValueError("data.cache_features=true needs a FeatureCache of the frozen network")
         self.cache = cache
         train_tf = make_transform(backbone, input_size, train=data.augment, seed=seed)
+        self.augmentation = train_tf.augmentation
         self.train_base = build_dataset(data, data.train_splits, obj_id, _DropKeys(train_tf))
         eval_tf = make_transform(backbone, input_size, train=False)
         self.eval_base = build_dataset(data, data.train_splits, obj_id, _DropKeys(eval_tf))
@@ -248,15 +271,19 @@ class PoseDataModule(pl.LightningDataModule):
 
         if self._cached:
             dataset, collate = self._cached[part], _collate_cached
-        else:
-            base = self.train_base if part == "train" else self.eval_base
-            dataset = Subset(base, self.train_idx if part == "train" else self.val_idx)
+        elif part == "train":
+            dataset = EpochKeyedSubset(self.train_base, self.train_idx, self.augmentation)
             collate = collate_samples
+        else:
+            dataset, collate = Subset(self.eval_base, self.val_idx), collate_samples
         workers = self.data.num_workers
         distributed = self.trainer is not None and self.trainer.world_size > 1
         sampler = None
         if shuffle and not distributed:  # under DDP Lightning installs its (epoch-seeded) DistributedSampler
-            sampler, shuffle = EpochShuffleSampler(len(dataset), self.seed), False
+            keyed = isinstance(dataset, EpochKeyedSubset)
+            epoch_of = None if self.trainer is None else self._epoch_in_progress
+            sampler = EpochShuffleSampler(len(dataset), self.seed, keyed=keyed, epoch_of=epoch_of)
+            shuffle = False
         return DataLoader(
             dataset,
             batch_size=self.batch_size,
@@ -267,6 +294,11 @@ class PoseDataModule(pl.LightningDataModule):
             persistent_workers=workers > 0,
             drop_last=False,
         )
+
+    def _epoch_in_progress(self) -> int:
+        """The epoch Lightning gives ``set_epoch`` (its processed count: a run resumed from the end of epoch
+        e-1 reads e here, where ``current_epoch`` still reads e-1)."""
+        return self.trainer.fit_loop.epoch_progress.current.processed
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", shuffle=True)

@@ -27,23 +27,17 @@ MARKER = ".cov2pose-demo"
 
 
 def prepare_out_dir(out: Path, marker: str, command: str, clear: Sequence[str]) -> None:
-    """Refuse a non-empty folder that ``command`` did not write (no ``marker`` file in it); in one it wrote,
-    remove the entries named in ``clear`` (a previous run's outputs)."""
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"--out {out}: exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not (out / marker).is_file():
-        raise FileExistsError(
-            f"--out {out}: directory is not empty and was not written by `{command}`; "
-            "choose another --out (nothing was changed)"
-        )
-    out.mkdir(parents=True, exist_ok=True)
-    (out / marker).write_text(f"written by {command}; `{command}` may replace this folder's content\n")
-    for name in clear:
-        path = out / name
-        if path.is_dir():
-            shutil.rmtree(path)
-        else:
-            path.unlink(missing_ok=True)
+    """The write rule of :mod:`cov2pose._files` for ``command`` (``"cov2pose demo"``): refuse a non-empty
+    folder it did not write; in one it wrote, remove the entries named in ``clear`` (a previous run's
+    outputs). ``marker``: the command's own marker file of before the one ``.cov2pose.json`` (a folder with
+    only the old one is still the command's); it is written too."""
+    from cov2pose._files import claim_output_dir
+
+    def marked(folder: Path) -> bool:
+        return (folder / marker).is_file()
+
+    claim_output_dir(out, command.removeprefix("cov2pose "), clear, legacy=marked)
+    (out / marker).write_text(f"written by {command}; `{command}` may replace what it wrote here\n")
 
 
 def synthesise_once(cfg: Config, data_dir: Path, progress: bool) -> bool:

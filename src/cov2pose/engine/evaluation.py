@@ -24,6 +24,10 @@ from cov2pose.engine.checkpoint import BEST_NAME, read_metadata, resolve_checkpo
 from cov2pose.engine.config import Config
 
 ADD_S_KEY = "add(-s)"
+DEGENERATE_KEY = "degenerate_rotations"  # per object: poses whose rotation is the 6D fallback (score 0)
+# what evaluate writes into --out and replaces there (the write rule of cov2pose._files)
+OWNED = ("results.csv", "metrics.json", "report.md", "vis")
+EVALUATED_FOLDERS = ("train", "demo", "benchmark")  # commands whose folders evaluate also writes into
 
 
 @dataclass
@@ -62,6 +66,7 @@ class Predictions:
     R_gt: Any = None
     t_gt: Any = None
     pictures: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    valid: Any = None  # (N,) bool: False where the rotation is the fallback of a degenerate 6D output
 
 
 def find_checkpoints(path: str | Path) -> list[Path]:
@@ -135,16 +140,30 @@ def evaluate(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Evaluate every checkpoint found at ``checkpoint`` on ``data_root``/``split``; returns metrics.json."""
-    from cov2pose.data.results import write_results_csv
+    from cov2pose._files import check_output_dir, writing_into
+    from cov2pose._typed_config import check_int
+    from cov2pose.engine.device import resolve_device
 
-    data_root = Path(data_root)
+    check_int("--batch-size", batch_size, 1)
+    check_int("--num-vis", num_vis, 0)
+    data_root, out_dir = Path(data_root), Path(out_dir)
+    device = str(resolve_device(device))
+    check_output_dir(out_dir, "evaluate", accept=EVALUATED_FOLDERS)
     if not data_root.is_dir():
         raise FileNotFoundError(f"--data {data_root}: no such directory")
     targets = open_checkpoints(checkpoint, data_root, split)
-    out_dir = Path(out_dir)
-    options = EvaluationOptions(data_root, out_dir / "vis", batch_size, num_vis, device, progress)
-    options.vis_dir.mkdir(parents=True, exist_ok=True)
-    results = {t.obj_id: _evaluate_object(t, options) for t in targets}
+    with writing_into(out_dir, "evaluate", OWNED, accept=EVALUATED_FOLDERS):
+        options = EvaluationOptions(data_root, out_dir / "vis", batch_size, num_vis, device, progress)
+        options.vis_dir.mkdir(parents=True, exist_ok=True)
+        results = {t.obj_id: _evaluate_object(t, options) for t in targets}
+        return _write_outputs(out_dir, targets, split, data_root, results)
+
+
+def _write_outputs(out_dir: Path, targets, split: str, data_root: Path, results: dict) -> dict[str, Any]:
+    """results.csv, metrics.json, vis/accuracy_curves.png and report.md of an evaluation; returns metrics."""
+    from cov2pose._files import write_text_atomic
+    from cov2pose.data.results import write_results_csv
+
     write_results_csv(out_dir / "results.csv", [row for r in results.values() for row in r["rows"]])
     metrics = {
         "dataset": targets[0].meta.get("dataset") or targets[0].config.data.name,
@@ -155,20 +174,20 @@ def evaluate(
         "mean": _mean_scores({obj: r["scores"] for obj, r in results.items()}),
         "per_object": {str(obj): r["scores"] for obj, r in sorted(results.items())},
     }
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    write_text_atomic(out_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     relative_errors = {
         f"obj {obj}": r["relative_errors"] for obj, r in results.items() if "relative_errors" in r
     }
     if relative_errors:
         from cov2pose.viz import plot_accuracy_curves
 
-        plot_accuracy_curves(relative_errors, options.vis_dir / "accuracy_curves.png")
-    (out_dir / "report.md").write_text(render_report(metrics))
+        plot_accuracy_curves(relative_errors, out_dir / "vis" / "accuracy_curves.png")
+    write_text_atomic(out_dir / "report.md", render_report(metrics))
     return metrics
 
 
 def _mean_scores(per_object: dict[int, dict[str, Any]]) -> dict[str, float]:
-    skip = ("count", "symmetric", "diameter_mm")
+    skip = ("count", "symmetric", "diameter_mm", DEGENERATE_KEY)
     first = next(iter(per_object.values()))
     keys = [
         k
@@ -186,10 +205,11 @@ def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> di
     model, _ = load_pose_model(target.path, map_location=options.device)
     normalizer = TranslationNormalizer.from_dict(target.meta["normalizer"])
     predictions = _predict_split(model, normalizer, target, options)
-    rows = [
-        {"scene_id": s, "im_id": i, "obj_id": target.obj_id, "score": 1.0, "R": R, "t": t, "time": seconds}
-        for (s, i), R, t, seconds in zip(
-            predictions.keys, predictions.R_pred, predictions.t_pred, predictions.times, strict=True
+    found = predictions
+    rows = [  # a fallback rotation (degenerate 6D output) is reported with score 0
+        {"scene_id": s, "im_id": i, "obj_id": target.obj_id, "score": float(ok), "R": R, "t": t, "time": sec}
+        for (s, i), R, t, sec, ok in zip(
+            found.keys, found.R_pred, found.t_pred, found.times, found.valid, strict=True
         )
     ]
     result: dict[str, Any] = {"rows": rows}
@@ -199,6 +219,7 @@ def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> di
     else:
         scores = _camera_scores(kind, predictions)
     scores["count"] = len(rows)
+    scores[DEGENERATE_KEY] = int((~predictions.valid).sum())
     result["scores"] = scores
     _save_pictures(target, predictions, options.vis_dir)
     return result
@@ -218,7 +239,7 @@ def _predict_split(model, normalizer, target: CheckpointOnData, options: Evaluat
     loader = DataLoader(dataset, batch_size=options.batch_size, shuffle=False, collate_fn=collate_samples)
     count = min(options.num_vis, len(dataset))
     picture_at = set(np.linspace(0, len(dataset) - 1, num=count).round().astype(int).tolist())
-    found, out = Predictions(), {"R_pred": [], "t_pred": [], "R_gt": [], "t_gt": []}
+    found, out = Predictions(), {"R_pred": [], "t_pred": [], "R_gt": [], "t_gt": [], "valid": []}
     desc = f"evaluate obj {target.obj_id}"
     for batch in tqdm(loader, desc=desc, unit="batch", disable=not options.progress, leave=False):
         tic = time.perf_counter()
@@ -228,6 +249,7 @@ def _predict_split(model, normalizer, target: CheckpointOnData, options: Evaluat
         out["t_pred"].append(normalizer.denormalize(pose["t"].double().cpu().numpy()))
         out["R_gt"].append(batch["R"].double().numpy())
         out["t_gt"].append(batch["t"].double().numpy())
+        out["valid"].append(pose["valid"].cpu().numpy())
         for i in range(len(batch["R"])):
             if len(found.keys) in picture_at:
                 found.pictures[len(found.keys)] = (batch["original"][i], batch["K"][i].double().numpy())
@@ -359,6 +381,15 @@ def render_report(metrics: dict[str, Any]) -> str:
         lines += ["| Object | " + " | ".join(keys) + " |", "|---|" + "---:|" * len(keys)]
         for obj_id, s in sorted(per_object.items()):
             lines.append(f"| {obj_id} | " + " | ".join(f"{float(s[k]):.3f}" for k in keys) + " |")
+    degenerate = {k: v.get(DEGENERATE_KEY, 0) for k, v in sorted(per_object.items()) if v.get(DEGENERATE_KEY)}
+    if degenerate:
+        lines += [
+            "",
+            "Degenerate rotations (the network's 6D output had no direction; results.csv holds a fallback "
+            "rotation with score 0): "
+            + ", ".join(f"object {k}: {n} of {per_object[k]['count']}" for k, n in degenerate.items())
+            + ".",
+        ]
     lines += [
         "",
         "Pictures: `vis/` (prediction blue, ground truth green); results: `results.csv` (BOP19).",

@@ -256,7 +256,12 @@ class PoseLitModule(pl.LightningModule):
             self.split.freeze_prefix()  # Lightning put every module in train mode
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        from cov2pose.engine.checkpoint import DIGEST_KEY, lightning_checkpoint_digest
+
         checkpoint["cov2pose"] = self.export_metadata()
+        checkpoint[DIGEST_KEY] = lightning_checkpoint_digest(
+            checkpoint
+        )  # checked by load_lightning_checkpoint
 
     def export_metadata(self) -> dict[str, Any]:
         """Everything a user of the weights needs, as plain JSON types."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import time
 from collections.abc import Iterable, Sequence
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -73,10 +74,11 @@ class PosePredictor:
     def __init__(self, checkpoint: str | Path, device: str | torch.device = "cpu"):
         from cov2pose.engine.checkpoint import load_pose_model
         from cov2pose.engine.datamodule import make_transform
+        from cov2pose.engine.device import resolve_device
         from cov2pose.pose import TranslationNormalizer
 
-        self.model, self.meta = load_pose_model(checkpoint, map_location=device)
-        self.device = torch.device(device)
+        self.device = resolve_device(device)
+        self.model, self.meta = load_pose_model(checkpoint, map_location=self.device)
         self.normalizer = TranslationNormalizer.from_dict(self.meta["normalizer"])
         self.input_size = tuple(self.meta["input_size"])
         self.image_size = tuple(self.meta["image_size"]) if self.meta.get("image_size") else None
@@ -90,8 +92,9 @@ class PosePredictor:
         return self.transform({"image": image})["image"]
 
     @torch.no_grad()
-    def predict_tensor(self, images: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
-        """(B, 3, H, W) normalised inputs -> R (B, 3, 3), t (B, 3) as float64 numpy."""
+    def predict_poses(self, images: torch.Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(B, 3, H, W) normalised inputs -> R (B, 3, 3), t (B, 3) as float64 numpy, and valid (B,) bool:
+        False where R is the fallback rotation of a degenerate 6D output (see ``cov2pose.pose.valid_6d``)."""
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f"images: expected (B, 3, H, W), got {tuple(images.shape)}")
         if tuple(images.shape[-2:]) != self.input_size:
@@ -99,7 +102,11 @@ class PosePredictor:
         out = self.model(images.to(self.device))
         R = out["R"].double().cpu().numpy()
         t = self.normalizer.denormalize(out["t"].double().cpu().numpy())
-        return R, t
+        return R, t, out["valid"].cpu().numpy()
+
+    def predict_tensor(self, images: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 3, H, W) normalised inputs -> R (B, 3, 3), t (B, 3) as float64 numpy (see predict_poses)."""
+        return self.predict_poses(images)[:2]
 
     def predict_images(self, images: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         return self.predict_tensor(torch.stack([self.to_input(im) for im in images]))
@@ -125,53 +132,68 @@ def predict(
     batch_size: int = 8,
     device: str = "cpu",
     progress: bool = True,
+    overwrite: bool = False,
 ) -> list[dict[str, Any]]:
-    """Predict every image's pose; write a BOP19 results CSV (scene_id 0, im_id from the file name)."""
+    """Predict every image's pose; write a BOP19 results CSV (scene_id 0, im_id from the file name).
+
+    ``out_csv`` must not be an input; an existing one is replaced only with ``overwrite``. ``vis_dir`` must
+    be new, empty or an earlier ``predict`` picture folder. A pose whose rotation is the fallback of a
+    degenerate 6D output has score 0 (``row["valid"]`` False).
+    """
     from tqdm.auto import tqdm
 
+    from cov2pose._files import check_output_dir, check_output_file, writing_into
+    from cov2pose._typed_config import check_int
     from cov2pose.data.results import write_results_csv
 
+    check_int("--batch-size", batch_size, 1)
+    inputs = list(inputs)
     paths = collect_images(inputs)
+    check_output_file(out_csv, [*inputs, *paths], overwrite=overwrite, input_suffixes=IMAGE_SUFFIXES)
+    if vis_dir is not None:
+        check_output_dir(vis_dir, "predict", what="--vis")
     predictor = PosePredictor(checkpoint, device=device)
     # check every image before the first forward pass: a bad one late in the list should not cost a long run
     for path in paths:
         _check_header(path, predictor.image_size)
     rows: list[dict[str, Any]] = []
-    corners = predictor.box_corners()
-    if vis_dir is not None:
-        Path(vis_dir).mkdir(parents=True, exist_ok=True)
-    for start in tqdm(range(0, len(paths), batch_size), desc="predict", unit="batch", disable=not progress):
-        chunk = paths[start : start + batch_size]
-        images = [read_image_checked(p, predictor.image_size) for p in chunk]
-        tic = time.perf_counter()
-        R, t = predictor.predict_images(images)
-        per_image = (time.perf_counter() - tic) / len(chunk)
-        for i, path in enumerate(chunk):
-            rows.append(
-                {
-                    "scene_id": 0,
-                    "im_id": _image_id(path, start + i),
-                    "obj_id": predictor.obj_id,
-                    "score": 1.0,
-                    "R": R[i],
-                    "t": t[i],
-                    "time": per_image,
-                    "image_path": str(path),
-                }
-            )
-            if vis_dir is not None and corners is not None and predictor.K is not None:
-                from cov2pose.viz import save_pose_visualisation
+    with nullcontext() if vis_dir is None else writing_into(vis_dir, "predict", what="--vis"):
+        batches = range(0, len(paths), batch_size)
+        for start in tqdm(batches, desc="predict", unit="batch", disable=not progress):
+            rows += _predict_chunk(predictor, paths[start : start + batch_size], start, vis_dir)
+        write_results_csv(out_csv, rows)
+    return rows
 
-                save_pose_visualisation(
-                    Path(vis_dir) / f"{path.stem}_obj{predictor.obj_id:06d}.png",
-                    images[i],
-                    predictor.K,
-                    corners,
-                    R[i],
-                    t[i],
-                    label=f"obj {predictor.obj_id}",
-                )
-    write_results_csv(out_csv, rows)
+
+def _predict_chunk(predictor: PosePredictor, chunk: list[Path], start: int, vis_dir) -> list[dict[str, Any]]:
+    """The results rows of a batch of images (``start``: the index of its first), and their pictures."""
+    images = [read_image_checked(p, predictor.image_size) for p in chunk]
+    tic = time.perf_counter()
+    R, t, valid = predictor.predict_poses(torch.stack([predictor.to_input(im) for im in images]))
+    per_image = (time.perf_counter() - tic) / len(chunk)
+    rows = [
+        {
+            "scene_id": 0,
+            "im_id": _image_id(path, start + i),
+            "obj_id": predictor.obj_id,
+            "score": float(valid[i]),  # 0: a fallback rotation, not an estimate
+            "R": R[i],
+            "t": t[i],
+            "time": per_image,
+            "image_path": str(path),
+            "valid": bool(valid[i]),
+        }
+        for i, path in enumerate(chunk)
+    ]
+    corners = predictor.box_corners()
+    if vis_dir is not None and corners is not None and predictor.K is not None:
+        from cov2pose.viz import save_pose_visualisation
+
+        for i, path in enumerate(chunk):
+            name = Path(vis_dir) / f"{path.stem}_obj{predictor.obj_id:06d}.png"
+            save_pose_visualisation(
+                name, images[i], predictor.K, corners, R[i], t[i], label=f"obj {predictor.obj_id}"
+            )
     return rows
 
 

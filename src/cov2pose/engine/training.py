@@ -7,8 +7,9 @@ Run layout (``trainer.out_dir``)::
         best.safetensors (+ .json)   lowest validation loss: weights + metadata (safe to load)
         last.safetensors (+ .json)   the latest validated state
         normalizer.json              translation normaliser of the training split
-        checkpoints/last.ckpt        Lightning state for resuming (also written on Ctrl-C / SIGTERM)
+        checkpoints/last.ckpt        Lightning state at the end of the last epoch: trainer.resume=auto
         checkpoints/best.ckpt
+        checkpoints/interrupted.ckpt the state where Ctrl-C / SIGTERM stopped an epoch (never last.ckpt)
         logs/version_N/              TensorBoard events and metrics.csv
         curves.png                   training curves
 """
@@ -28,7 +29,13 @@ import torch
 from lightning.pytorch.callbacks import Checkpoint, ModelCheckpoint
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 
-from cov2pose.engine.checkpoint import BEST_NAME, LAST_NAME, read_metadata, safe_torch_load, save_pose_model
+from cov2pose.engine.checkpoint import (
+    BEST_NAME,
+    LAST_NAME,
+    load_lightning_checkpoint,
+    read_metadata,
+    save_pose_model,
+)
 from cov2pose.engine.config import Config, TrainerConfig, dump_config
 from cov2pose.engine.lightning_module import NonFiniteLossError, PoseLitModule
 from cov2pose.errors import UserError
@@ -87,8 +94,17 @@ class SafeExport(Checkpoint):
         self.exported_best = None if best is None or not math.isfinite(best) else float(best)
 
 
+INTERRUPTED_NAME = "interrupted.ckpt"
+
+
 class FaultHandler(pl.Callback):
-    """Ctrl-C / SIGTERM: write ``checkpoints/last.ckpt`` so that ``trainer.resume=auto`` continues the run."""
+    """Ctrl-C / SIGTERM: write ``checkpoints/interrupted.ckpt``, the state where the epoch stopped.
+
+    It never replaces ``last.ckpt``, the state at the end of the last whole epoch, from which
+    ``trainer.resume=auto`` continues: the interrupted epoch is then trained again from its start, so a
+    resumed run ends exactly as an uninterrupted one (a mid-epoch state would see the epoch's batches in
+    another order).
+    """
 
     def __init__(self, ckpt_dir: Path):
         self.ckpt_dir = Path(ckpt_dir)
@@ -102,7 +118,7 @@ class FaultHandler(pl.Callback):
     def on_exception(self, trainer: pl.Trainer, module: PoseLitModule, exception: BaseException) -> None:
         if not isinstance(exception, (KeyboardInterrupt, SIGTERMException)):
             return  # a diverged run keeps its last good checkpoint untouched
-        path = self.ckpt_dir / "last.ckpt"
+        path = self.ckpt_dir / INTERRUPTED_NAME
         trainer.save_checkpoint(path)
         self.saved = path
 
@@ -136,19 +152,25 @@ def subsample_points(points: np.ndarray, count: int, seed: int = 0) -> np.ndarra
 
 
 def check_resume_checkpoint(path: Path, obj_id: int) -> None:
-    """Refuse an unsafe resume checkpoint, or one made for another object, before training starts."""
-    safe_torch_load(path)
+    """Refuse an unsafe or corrupted resume checkpoint, or one made for another object, before training."""
+    load_lightning_checkpoint(path)
     meta = read_metadata(path)
     if int(meta.get("obj_id", obj_id)) != int(obj_id):
         raise ValueError(f"{path}: checkpoint made for object {meta.get('obj_id')}, not object {obj_id}")
 
 
 def resume_checkpoint(cfg: Config, run_dir: Path, obj_id: int) -> Path | None:
-    """The checkpoint to resume from (checked), or None for a new run; refuses to overwrite a run."""
+    """The checkpoint to resume from (checked), or None for a new run; refuses to overwrite a run.
+
+    ``auto``: the end of the last whole epoch (``checkpoints/last.ckpt``); a run stopped before its first
+    epoch ended has none and starts again from the beginning.
+    """
     resume = cfg.trainer.resume
     if resume == "auto":
         path = run_dir / "checkpoints" / "last.ckpt"
         resume = path if path.is_file() else None
+        if resume is None and not any((run_dir / n).exists() for n in (BEST_NAME, LAST_NAME)):
+            return None  # stopped before its first epoch ended: a new run in the same folder
     elif resume is not None:
         resume = Path(resume)
         if not resume.is_file():
@@ -292,27 +314,70 @@ def _fit(
     except (KeyboardInterrupt, SystemExit) as exc:
         if not trainer.interrupted and not isinstance(exc, SIGTERMException):
             raise
-        obj_id, saved = module.metadata.get("obj_id"), faults.saved or faults.ckpt_dir / "last.ckpt"
+        obj_id, last = module.metadata.get("obj_id"), faults.ckpt_dir / "last.ckpt"
+        again = (
+            f"from the end of epoch {trainer.current_epoch - 1} ({last})"
+            if last.is_file()
+            else "from the start"
+        )
         return "interrupted", (
-            f"training of object {obj_id} interrupted at epoch {trainer.current_epoch}, "
-            f"step {trainer.global_step}; resumable checkpoint: {saved} (continue with trainer.resume=auto)"
+            f"training of object {obj_id} interrupted in epoch {trainer.current_epoch}, step "
+            f"{trainer.global_step} (state saved to {faults.saved}); trainer.resume=auto trains again "
+            f"{again}, which ends as an uninterrupted run would"
         )
     return "finished", ""
 
 
 # ------------------------------------------------------------------ training
+def _is_training_run(folder: Path) -> bool:
+    """A trainer.out_dir written before the output marker existed: config.yaml and an object's run."""
+    return (folder / "config.yaml").is_file() and any(
+        (run / "normalizer.json").is_file() for run in folder.glob("obj_*")
+    )
+
+
+_OUT_DIR = {"legacy": _is_training_run, "what": "trainer.out_dir"}
+
+
+def check_inputs(cfg: Config, objects=None) -> None:
+    """What can be checked before any file is read or written: the data root, the objects (BOP: in
+    models_info.json), the accelerator, and that trainer.out_dir is new, empty or a training output."""
+    from cov2pose._files import check_output_dir
+    from cov2pose.engine.device import check_accelerator
+
+    if cfg.data.root is None:
+        raise ValueError("data.root is not set: pass data.root=/path/to/dataset on the command line")
+    if not Path(cfg.data.root).is_dir():
+        raise FileNotFoundError(f"data.root={cfg.data.root}: no such directory")
+    check_accelerator(cfg.trainer.accelerator)
+    check_output_dir(cfg.trainer.out_dir, "train", **_OUT_DIR)
+    if cfg.data.kind == "bop":
+        from cov2pose.data.bop import load_models_info
+
+        infos = load_models_info(cfg.data.root)
+        missing = [obj for obj in (cfg.data.objects if objects is None else objects) if obj not in infos]
+        if missing:
+            raise ValueError(
+                f"data.objects: {cfg.data.root} has no object {', '.join(map(str, missing))} in "
+                f"models_info.json (objects: {sorted(infos)})"
+            )
+
+
+def claim_out_dir(cfg: Config) -> Path:
+    """Mark trainer.out_dir as a training output and write its config.yaml (the write rule of _files)."""
+    from cov2pose._files import claim_output_dir, write_text_atomic
+
+    out_dir = claim_output_dir(cfg.trainer.out_dir, "train", **_OUT_DIR)
+    write_text_atomic(out_dir / "config.yaml", dump_config(cfg))
+    return out_dir
+
+
 def train(cfg: Config, callbacks: list[pl.Callback] | None = None) -> list[TrainResult]:
     """Train one model per object of ``cfg.data.objects``; stops at the first failure.
 
     ``callbacks``: extra Lightning callbacks for every object's trainer.
     """
-    if cfg.data.root is None:
-        raise ValueError("data.root is not set: pass data.root=/path/to/dataset on the command line")
-    if not Path(cfg.data.root).is_dir():
-        raise FileNotFoundError(f"data.root={cfg.data.root}: no such directory")
-    out_dir = Path(cfg.trainer.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.yaml").write_text(dump_config(cfg))
+    check_inputs(cfg)
     results = []
     for obj_id in cfg.data.objects:
         tic = time.perf_counter()
@@ -324,25 +389,37 @@ def train(cfg: Config, callbacks: list[pl.Callback] | None = None) -> list[Train
     return results
 
 
-def train_object(cfg: Config, obj_id: int, extra_callbacks: list[pl.Callback] | None = None) -> TrainResult:
-    """Train the network of one object; returns where its checkpoints are and how the run ended."""
+def build_trainer(cfg: Config, run_dir: Path, extra: list[pl.Callback]) -> tuple[pl.Trainer, FaultHandler]:
+    """The Lightning Trainer of one object's run (nothing is written yet); a setting Lightning refuses
+    (devices, strategy, precision) is a ValueError naming the trainer section."""
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
     from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
-    run_dir = object_run_dir(cfg, obj_id)
-    resume = resume_checkpoint(cfg, run_dir, obj_id)
-    model, split = build_network(cfg)
-    datamodule = build_datamodule(cfg, obj_id, model, split, run_dir)
-    module = build_module(cfg, obj_id, model, datamodule, split)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    datamodule.normalizer.save(run_dir / "normalizer.json")
-
-    callbacks, faults = _callbacks(cfg, run_dir, list(extra_callbacks or []))
+    callbacks, faults = _callbacks(cfg, run_dir, extra)
     loggers = [
         TensorBoardLogger(run_dir / "logs", name="tensorboard", default_hp_metric=False),
         CSVLogger(run_dir / "logs", name="csv"),
     ]
     options = trainer_options(cfg.trainer, cfg.optim.gradient_clip_val)
-    trainer = pl.Trainer(callbacks=callbacks, logger=loggers, default_root_dir=str(run_dir), **options)
+    try:
+        trainer = pl.Trainer(callbacks=callbacks, logger=loggers, default_root_dir=str(run_dir), **options)
+    except MisconfigurationException as exc:
+        raise ValueError(f"trainer: {exc}") from exc
+    return trainer, faults
+
+
+def train_object(cfg: Config, obj_id: int, extra_callbacks: list[pl.Callback] | None = None) -> TrainResult:
+    """Train the network of one object; returns where its checkpoints are and how the run ended."""
+    check_inputs(cfg, [obj_id])
+    run_dir = object_run_dir(cfg, obj_id)
+    resume = resume_checkpoint(cfg, run_dir, obj_id)
+    model, split = build_network(cfg)
+    datamodule = build_datamodule(cfg, obj_id, model, split, run_dir)
+    module = build_module(cfg, obj_id, model, datamodule, split)
+    trainer, faults = build_trainer(cfg, run_dir, list(extra_callbacks or []))
+    claim_out_dir(cfg)  # the inputs are valid: only now is anything written
+    run_dir.mkdir(parents=True, exist_ok=True)
+    datamodule.normalizer.save(run_dir / "normalizer.json")
     status, message = _fit(trainer, module, datamodule, resume, faults)
     if trainer.is_global_zero and status == "finished":
         _plot_curves(trainer, run_dir)

@@ -32,6 +32,7 @@ from .rotation import (
     rotation_to_axis_angle,
     rotation_to_quaternion,
     skew,
+    valid_6d,
 )
 from .symmetry import add_distances, symmetric_geodesic_distance, symmetric_rotation_loss, transform_points
 
@@ -64,5 +65,6 @@ __all__ = [
     "symmetric_rotation_loss",
     "transform_points",
     "translation_error",
+    "valid_6d",
     "wrap_angles",
 ]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import torch
 
+from cov2pose.spd._checks import check_spd_dtype
+
 
 def check_tensor(x: object, name: str) -> torch.Tensor:
     if not isinstance(x, torch.Tensor):
@@ -54,6 +56,7 @@ def checked_cholesky(S: object, n: int, name: str) -> torch.Tensor:
     bad network output never turns silently into NaN poses.
     """
     S = check_trailing_shape(S, (n, n), name)
+    check_spd_dtype(S, name)
     finite = torch.isfinite(S).flatten(-2).all(-1)
     if not bool(finite.all()):
         raise ValueError(f"{name}: batch elements {_describe_indices(~finite)} contain NaN or Inf")

@@ -17,6 +17,9 @@ from ._checks import check_trailing_shape
 
 # Length below which a vector counts as zero in Gram-Schmidt; keeps the division finite for a collapsed input.
 _GS_EPS = 1e-12
+# A 6D input is degenerate where |u|, or the part of v orthogonal to u, is at most this many machine epsilons
+# times max(1, |v|): there Gram-Schmidt has no direction to normalise (see ``valid_6d``).
+_DEGENERATE_ULPS = 100
 
 
 def _normalize(x: torch.Tensor, eps: float) -> torch.Tensor:
@@ -24,25 +27,60 @@ def _normalize(x: torch.Tensor, eps: float) -> torch.Tensor:
     return x / norm.clamp_min(eps)
 
 
+def _gram_schmidt(u: torch.Tensor, v: torch.Tensor, eps: float):
+    """(b1, b2, u degenerate, v degenerate): the first two columns, fallback included (rotation_from_6d)."""
+    u, v = torch.broadcast_tensors(u, v)
+    tolerance = _DEGENERATE_ULPS * torch.finfo(u.dtype).eps
+    bound = tolerance * torch.linalg.vector_norm(v, dim=-1).clamp_min(1.0)
+    u_bad = torch.linalg.vector_norm(u, dim=-1) <= bound
+    e1 = torch.zeros_like(u)
+    e1[..., 0] = 1.0
+    b1 = torch.where(u_bad[..., None], e1, _normalize(u, eps))
+    v_perp = v - (b1 * v).sum(-1, keepdim=True) * b1
+    v_bad = torch.linalg.vector_norm(v_perp, dim=-1) <= bound
+    # fallback second column: the standard basis vector least aligned with b1, made orthogonal to it
+    # (|e_k - b1_k b1|^2 = 1 - b1_k^2 >= 2/3, so the normalisation is always well conditioned)
+    k = b1.detach().abs().argmin(dim=-1, keepdim=True)
+    e_k = torch.zeros_like(b1).scatter_(-1, k, 1.0)
+    w = e_k - b1.gather(-1, k) * b1
+    b2 = torch.where(v_bad[..., None], _normalize(w, eps), _normalize(v_perp, eps))
+    return b1, b2, u_bad, v_bad
+
+
+def valid_6d(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Where ``rotation_from_6d(u, v)`` is the Gram-Schmidt rotation of (u, v), not its fallback: (...,) bool.
+
+    False where |u| or the part of v orthogonal to u is at most 100 machine epsilons (of the dtype) times
+    max(1, |v|): u ~ 0, v ~ 0, or u and v collinear. Prediction code reports such poses (score 0).
+    """
+    check_trailing_shape(u, (3,), "u")
+    check_trailing_shape(v, (3,), "v")
+    with torch.no_grad():
+        _, _, u_bad, v_bad = _gram_schmidt(u, v, _GS_EPS)
+    return ~(u_bad | v_bad)
+
+
 def rotation_from_6d(u: torch.Tensor, v: torch.Tensor, eps: float = _GS_EPS) -> torch.Tensor:
-    """Map a 6D representation to SO(3) by Gram-Schmidt (Zhou et al. 2019).
+    """Map a 6D representation to SO(3) by Gram-Schmidt (Zhou et al. 2019); always a rotation.
 
     b1 = u / |u|, b2 = normalize(v - <b1, v> b1), b3 = b1 x b2, R = [b1 | b2 | b3] (as columns).
+
+    Degenerate input (see :func:`valid_6d`) has no Gram-Schmidt direction; the result is then completed
+    deterministically: u ~ 0 gives b1 = e_x; v ~ 0 or v parallel to u gives b2 = the standard basis vector
+    least aligned with b1 (the first on ties), made orthogonal to b1. So u = v = 0 gives the identity. The
+    fallback is a rotation with finite (zero) gradients, not an estimate: flag it with :func:`valid_6d`.
 
     Args:
         u: (..., 3) first column direction.
         v: (..., 3) second column direction (need not be orthogonal to u nor unit length).
-        eps: lower bound on the norms divided by, so a zero or collinear input gives a finite
-            (if meaningless) matrix instead of NaN.
+        eps: lower bound on the norms divided by, so gradients stay finite near the degenerate set.
 
     Returns:
-        (..., 3, 3) rotation matrix.
+        (..., 3, 3) rotation matrix (orthonormal, det +1).
     """
     check_trailing_shape(u, (3,), "u")
     check_trailing_shape(v, (3,), "v")
-    u, v = torch.broadcast_tensors(u, v)
-    b1 = _normalize(u, eps)
-    b2 = _normalize(v - (b1 * v).sum(-1, keepdim=True) * b1, eps)
+    b1, b2, _, _ = _gram_schmidt(u, v, eps)
     b3 = torch.linalg.cross(b1, b2, dim=-1)
     return torch.stack((b1, b2, b3), dim=-1)
 

@@ -20,8 +20,22 @@ def symmetry_tolerance(dtype: torch.dtype) -> float:
     return torch.finfo(dtype).eps ** 0.5
 
 
+SPD_DTYPES = (torch.float32, torch.float64)
+
+
+def check_spd_dtype(x: Tensor, name: str) -> None:
+    """Raise ValueError unless ``x`` is float32 or float64, the precisions the SPD maths runs in."""
+    if x.dtype not in SPD_DTYPES:
+        raise ValueError(
+            f"{name}: got dtype {x.dtype}; the SPD part (covariance, BiMap, ReEig, eigendecompositions, "
+            "Cholesky) runs in float32 or float64, which half precision cannot replace: cast the input "
+            "(x.float() or x.double()); in a cov2pose model set model.head_dtype=float32 or float64 (the "
+            "backbone may still run in 16-bit mixed precision)"
+        )
+
+
 def check_square(x: Tensor, name: str = "input", n: int | None = None) -> None:
-    """Raise ValueError unless ``x`` is a floating tensor of shape (..., n, n)."""
+    """Raise ValueError unless ``x`` is a float32 / float64 tensor of shape (..., n, n)."""
     expected = "(..., n, n)" if n is None else f"(..., {n}, {n})"
     if not isinstance(x, Tensor):
         raise ValueError(f"{name}: expected a torch.Tensor of shape {expected}, got {type(x).__name__}")
@@ -29,6 +43,7 @@ def check_square(x: Tensor, name: str = "input", n: int | None = None) -> None:
         raise ValueError(f"{name}: expected a tensor of shape {expected}, got shape {tuple(x.shape)}")
     if not x.is_floating_point():
         raise ValueError(f"{name}: expected a floating-point tensor of shape {expected}, got dtype {x.dtype}")
+    check_spd_dtype(x, name)
 
 
 def check_symmetric(x: Tensor, name: str = "input") -> float:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from torch import Tensor
 
-from cov2pose.spd._checks import sym
+from cov2pose.spd._checks import check_spd_dtype, sym
 
 __all__ = ["channel_covariance", "spatial_covariance", "token_covariance"]
 
@@ -19,6 +19,7 @@ def _check_features(features: Tensor, name: str) -> None:
     if not isinstance(features, Tensor) or features.ndim < 3 or not features.is_floating_point():
         shape = tuple(features.shape) if isinstance(features, Tensor) else type(features).__name__
         raise ValueError(f"{name}: expected a floating-point tensor of shape (..., C, H, W), got {shape}")
+    check_spd_dtype(features, name)
 
 
 def spatial_covariance(features: Tensor) -> Tensor:
@@ -58,6 +59,7 @@ def token_covariance(tokens: Tensor) -> Tensor:
         raise ValueError(
             f"token_covariance: expected a floating-point tensor of shape (..., T, D), got {shape}"
         )
+    check_spd_dtype(tokens, "token_covariance")
     if tokens.shape[-1] < 2:
         raise ValueError(
             f"token_covariance: need at least 2 feature dimensions (samples), got {tuple(tokens.shape)}"

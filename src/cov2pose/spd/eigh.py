@@ -10,6 +10,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from cov2pose.spd._checks import check_spd_dtype
+
 __all__ = ["EighConvergenceError", "symmetric_eigh"]
 
 # Jitter sizes, in units of machine epsilon times the matrix' largest entry.
@@ -60,6 +62,7 @@ def symmetric_eigh(x: Tensor) -> tuple[Tensor, Tensor]:
     with a tiny deterministic symmetric jitter; the others keep their exact decomposition. Raises
     ``EighConvergenceError`` if a matrix still fails. Input must be finite (checked by the callers).
     """
+    check_spd_dtype(x, "symmetric_eigh input")
     result = _eigh_or_none(x)
     if result is not None:
         return result

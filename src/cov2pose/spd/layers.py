@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 from torch.autograd.function import once_differentiable
 
-from cov2pose.spd._checks import check_square, sym, symmetry_tolerance
+from cov2pose.spd._checks import SPD_DTYPES, check_spd_dtype, check_square, sym, symmetry_tolerance
 from cov2pose.spd.functional import _check_eps, _reeig_unchecked, _reeig_with_stats, logeig
 from cov2pose.spd.stiefel import Stiefel, StiefelParameter
 
@@ -87,11 +87,19 @@ class BiMap(nn.Module):
             raise ValueError(
                 f"BiMap: expected integers 1 <= n_out <= n_in, got n_in={n_in!r}, n_out={n_out!r}"
             )
+        if dtype is not None and dtype not in SPD_DTYPES:
+            check_spd_dtype(torch.empty(0, dtype=dtype), "BiMap dtype")
         self.n_in, self.n_out = n_in, n_out
         self.weight = StiefelParameter(Stiefel().random(n_in, n_out, dtype=dtype, device=device))
 
     def forward(self, x: Tensor) -> Tensor:
         check_square(x, "BiMap input", self.n_in)
+        if x.dtype != self.weight.dtype:
+            check_spd_dtype(self.weight, "BiMap weight")
+            raise ValueError(
+                f"BiMap input: dtype {x.dtype} differs from the weight's {self.weight.dtype}; cast one to "
+                "the other (the SPD head's dtype: model.head_dtype in a cov2pose model)"
+            )
         return _symmetric_output(_Congruence.apply(x, self.weight))
 
     def extra_repr(self) -> str:

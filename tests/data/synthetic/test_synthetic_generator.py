@@ -43,12 +43,18 @@ def test_other_seed_gives_other_images(tmp_path):
 
 
 def test_non_empty_output_folder_is_refused_unless_overwrite(tmp_path):
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    for overwrite in (False, True):  # a folder synth did not write is refused even with overwrite
+        with pytest.raises(FileExistsError, match="not empty .*nothing was changed"):
+            generate_dataset(foreign, overwrite=overwrite, **TINY)
+    assert all_files(foreign) == ["notes.txt"]
     out = tmp_path / "out"
-    out.mkdir()
+    generate_dataset(out, objects=["mug"], **TINY)
     (out / "notes.txt").write_text("mine")
-    with pytest.raises(FileExistsError, match="not empty"):
+    with pytest.raises(FileExistsError, match="pass --overwrite"):
         generate_dataset(out, **TINY)
-    assert all_files(out) == ["notes.txt"]
     generate_dataset(out, overwrite=True, objects=["mug"], **TINY)
     first = set(all_files(out))
     # a second overwrite with fewer images leaves no stale scene behind, and keeps foreign files
@@ -261,3 +267,39 @@ def test_without_depth_and_with_jpeg(tmp_path):
     scene = out / "test" / "000000"
     assert not (scene / "depth").exists()
     assert sorted(p.name for p in (scene / "rgb").iterdir()) == ["000000.jpg", "000001.jpg"]
+
+
+def test_a_worker_that_dies_stops_the_run_instead_of_hanging(tmp_path):
+    import multiprocessing
+    import os
+    import signal
+    import threading
+
+    from cov2pose.data.synthetic import generator
+    from cov2pose.errors import UserError
+
+    class KillingBar:
+        """A progress bar that kills a worker at its first tick (what the OOM killer would do)."""
+
+        def update(self, n):
+            for child in multiprocessing.active_children():
+                os.kill(child.pid, signal.SIGKILL)
+
+    spec = generator.SynthSpec(**{**{k: v for k, v in TINY.items() if k != "progress"}, "n_train": 8})
+    models = generator.resolve_objects(spec.objects, spec.meshes, spec.mesh_units, spec.symmetries)
+    jobs = generator._scene_jobs(spec)
+    for split, _ in generator.SPLITS:
+        (tmp_path / split).mkdir()
+    outcome = {}
+
+    def run():
+        try:
+            generator._run_pool(jobs, tmp_path, (models, spec), 2, KillingBar())
+        except UserError as exc:
+            outcome["error"] = str(exc)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(timeout=120)
+    assert not thread.is_alive(), "the pool waits forever for a dead worker"
+    assert "worker process died" in outcome["error"] and str(tmp_path) in outcome["error"]

@@ -10,7 +10,7 @@ _DEFAULT_OBJECTS_HELP = "duck mug teddy bunny"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "out_dir", metavar="OUT_DIR", help="folder to write the BOP dataset into (must be empty)"
+        "out_dir", metavar="OUT_DIR", help="folder to write the BOP dataset into (new or empty)"
     )
     parser.add_argument(
         "--mesh",
@@ -40,7 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--occluders", type=int, default=2, metavar="K", help="distractors per image (default 2)"
     )
     parser.add_argument("--workers", type=int, default=1, metavar="J", help="parallel processes (default 1)")
-    parser.add_argument("--overwrite", action="store_true", help="replace the dataset in a non-empty OUT_DIR")
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a dataset that synth wrote in OUT_DIR (others: refused)",
+    )
     parser.add_argument("--jpg", action="store_true", help="write rgb/ as JPEG instead of PNG")
     parser.add_argument(
         "--symmetry",

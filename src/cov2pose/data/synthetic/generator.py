@@ -9,11 +9,11 @@ with sensor noise and blur. Image ``im_id`` of scene ``scene_id`` of a split is 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import multiprocessing as mp
 import os
 import queue
-import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import ndtri
 
+from cov2pose._files import check_output_dir, claim_output_dir
 from cov2pose.data.synthetic.layout import place_occluders, place_targets
 from cov2pose.data.synthetic.objects import (
     DEFAULT_OBJECTS,
@@ -32,6 +33,7 @@ from cov2pose.data.synthetic.objects import (
 )
 from cov2pose.data.synthetic.spec import SynthSpec, check_count
 from cov2pose.data.synthetic.symmetry import model_symmetries
+from cov2pose.errors import UserError
 from cov2pose.render import Instance, Light, project_points
 
 SPLITS = (("train_pbr", 0), ("test", 1))
@@ -296,22 +298,26 @@ def _worker_run(job: SceneJob, out_dir: str) -> list[dict]:
     return _STATE.run_job(job, Path(out_dir), on_image=lambda: _PROGRESS.put(1))
 
 
+GENERATOR = "cov2pose.data.synthetic"  # dataset_info.json's "generator"
+
+
+def _written_by_generator(folder: Path) -> bool:
+    """A dataset written before the output marker existed: its dataset_info.json names this generator."""
+    try:
+        info = json.loads((folder / "dataset_info.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(info, dict) and info.get("generator") == GENERATOR
+
+
 def prepare_output_dir(out_dir: Path, overwrite: bool) -> None:
-    """Refuse a non-empty folder unless overwrite; with overwrite remove only what this generator writes."""
-    if out_dir.exists() and not out_dir.is_dir():
-        raise NotADirectoryError(f"output path {out_dir} exists and is not a folder")
-    if out_dir.is_dir() and any(out_dir.iterdir()):
-        if not overwrite:
-            raise FileExistsError(
-                f"output folder {out_dir} is not empty; pass overwrite=True (cov2pose synth --overwrite) "
-                "to replace the dataset in it"
-            )
-        for entry in out_dir.iterdir():
-            if entry.name in OWNED_ENTRIES or (
-                entry.name.startswith(".") and entry.name.endswith(".partial")
-            ):
-                shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    """Refuse a non-empty folder unless it holds a dataset this generator wrote and ``overwrite`` is set;
+    then remove only what this generator writes. Any other folder (a real BOP dataset) is never touched."""
+    options = {"legacy": _written_by_generator, "what": "output folder"}
+    check_output_dir(
+        out_dir, "synth", overwrite_option=None if overwrite else "--overwrite (overwrite=True)", **options
+    )
+    claim_output_dir(out_dir, "synth", (*OWNED_ENTRIES, ".*.partial"), **options)
 
 
 def generate_dataset(
@@ -327,8 +333,9 @@ def generate_dataset(
     ``generate_dataset(out, objects=["duck"], n_train=100)``) to ``out_dir``; returns its path.
 
     workers: processes (spawned, one renderer each); the files are byte-identical for any number of workers.
-    Raises FileExistsError for a non-empty out_dir without ``overwrite``, ValueError for bad settings,
-    FileNotFoundError / ValueError for unusable meshes; all of them before anything is written.
+    Raises FileExistsError for a non-empty out_dir that holds no dataset of this generator, or holds one and
+    ``overwrite`` is False, ValueError for bad settings, FileNotFoundError / ValueError for unusable meshes;
+    all of them before anything is written.
     """
     if spec is None:
         spec = SynthSpec(**spec_fields)
@@ -408,7 +415,7 @@ def _write_summary(out_dir: Path, models: list[ObjectModel], spec: SynthSpec, ta
 
         write_preview(out_dir, split="train_pbr" if spec.n_train else "test")
     info = {
-        "generator": "cov2pose.data.synthetic",
+        "generator": GENERATOR,
         "seed": spec.seed,
         "width": spec.width,
         "height": spec.height,
@@ -423,28 +430,38 @@ def _write_summary(out_dir: Path, models: list[ObjectModel], spec: SynthSpec, ta
 
 
 def _run_pool(jobs, out_dir, state_args, workers, bar) -> list[dict]:
+    """Render ``jobs`` in ``workers`` spawned processes; a worker that dies (killed, out of memory) stops the
+    run with a UserError: a multiprocessing.Pool would replace it and wait forever for its job."""
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
     ctx = mp.get_context("spawn")  # a fork after an EGL context exists hangs
     progress_queue = ctx.Queue()
     targets: list[dict] = []
     threads = max(1, (os.cpu_count() or 1) // workers)
-    with ctx.Pool(workers, initializer=_worker_init, initargs=(state_args, progress_queue, threads)) as pool:
-        pending = [pool.apply_async(_worker_run, (job, str(out_dir))) for job in jobs]
+    initargs = (state_args, progress_queue, threads)
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init, initargs=initargs)
+    try:
+        pending = {pool.submit(_worker_run, job, str(out_dir)) for job in jobs}
         while pending:
-            try:
-                while True:
-                    bar.update(progress_queue.get(timeout=0.2))
-            except queue.Empty:
-                pass
-            still = []
-            for result in pending:
-                if result.ready():
-                    targets += result.get()  # re-raises a worker's exception here
-                else:
-                    still.append(result)
-            pending = still
-        while True:  # drain the last progress ticks
-            try:
-                bar.update(progress_queue.get_nowait())
-            except queue.Empty:
-                break
+            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            _drain(progress_queue, bar)
+            for future in done:
+                targets += future.result()  # re-raises a worker's exception here
+    except BrokenProcessPool as exc:
+        raise UserError(
+            f"a synth worker process died before its scene was written (killed, or out of memory?); "
+            f"{out_dir} holds no complete dataset: run again, with fewer --workers if memory is short"
+        ) from exc
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    _drain(progress_queue, bar)  # the last progress ticks
     return targets
+
+
+def _drain(progress_queue, bar) -> None:
+    try:
+        while True:
+            bar.update(progress_queue.get(timeout=0.05))
+    except queue.Empty:
+        pass

@@ -22,7 +22,7 @@ import torch
 from torch import Tensor, nn
 
 from cov2pose._typed_config import check_ints
-from cov2pose.pose import pose_loss, rotation_from_6d
+from cov2pose.pose import pose_loss, rotation_from_6d, valid_6d
 
 OUTPUT_DTYPE = torch.float32
 
@@ -102,7 +102,8 @@ class PoseHead(nn.Module):
         raise NotImplementedError
 
     def forward(self, features: Tensor) -> dict[str, Tensor | None]:
-        """features (B, C, h, w) or (B, T, D) -> dict with "R", "t", "u", "v", "spd"."""
+        """features (B, C, h, w) or (B, T, D) -> dict with "R", "t", "u", "v", "spd" and "valid" (B,) bool:
+        False where the rotation is the fallback of a degenerate 6D output (``cov2pose.pose.valid_6d``)."""
         return self.decode(self.reduce(self.pool(features)))
 
     def compute_loss(self, out: dict, R_gt: Tensor, t_gt_norm: Tensor) -> dict[str, Tensor]:
@@ -129,7 +130,7 @@ def split_pose_vector(y: Tensor) -> dict[str, Tensor | None]:
     """(B, 9) regression output [u (3), v (3), t (3)] -> the head dict (R by Gram-Schmidt, spd None)."""
     y = y.to(OUTPUT_DTYPE)
     u, v, t = y[..., 0:3], y[..., 3:6], y[..., 6:9]
-    return {"R": rotation_from_6d(u, v), "t": t, "u": u, "v": v, "spd": None}
+    return {"R": rotation_from_6d(u, v), "t": t, "u": u, "v": v, "spd": None, "valid": valid_6d(u, v)}
 
 
 def init_pose_regressor(linear: nn.Linear) -> None:

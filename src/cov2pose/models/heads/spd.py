@@ -15,7 +15,14 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from cov2pose.models.heads.base import OUTPUT_DTYPE, PoseHead, full_precision
-from cov2pose.pose import decode_pose, decode_pose_euler, encode_pose, geodesic_distance, log_tangent_loss
+from cov2pose.pose import (
+    decode_pose,
+    decode_pose_euler,
+    encode_pose,
+    geodesic_distance,
+    log_tangent_loss,
+    valid_6d,
+)
 from cov2pose.spd import SPDNet, channel_covariance, spatial_covariance, token_covariance
 
 COVARIANCES = {"spatial": spatial_covariance, "channel": channel_covariance, "token": token_covariance}
@@ -100,12 +107,14 @@ class SPDPoseHead(PoseHead):
         """(B, 4, 4) SPD -> R, normalised t, u, v (float32) by the Cholesky codec; "spd" is the input."""
         with full_precision(reduced.device):
             R, t, u, v = decode_pose(reduced)
+            valid = valid_6d(u, v)  # in the head's dtype, where the decode ran
         return {
             "R": R.to(OUTPUT_DTYPE),
             "t": t.to(OUTPUT_DTYPE),
             "u": u.to(OUTPUT_DTYPE),
             "v": v.to(OUTPUT_DTYPE),
             "spd": reduced,
+            "valid": valid,
         }
 
     def extra_repr(self) -> str:
@@ -141,7 +150,15 @@ class EulerSPDHead(SPDPoseHead):
     def decode(self, reduced: Tensor) -> dict[str, Tensor | None]:
         with full_precision(reduced.device):
             R, t, _angles = decode_pose_euler(reduced)
-        return {"R": R.to(OUTPUT_DTYPE), "t": t.to(OUTPUT_DTYPE), "u": None, "v": None, "spd": reduced}
+        valid = torch.ones(R.shape[:-2], dtype=torch.bool, device=R.device)  # Euler angles never degenerate
+        return {
+            "R": R.to(OUTPUT_DTYPE),
+            "t": t.to(OUTPUT_DTYPE),
+            "u": None,
+            "v": None,
+            "spd": reduced,
+            "valid": valid,
+        }
 
     def compute_loss(self, out: dict, R_gt: Tensor, t_gt_norm: Tensor) -> dict[str, Tensor]:
         R_gt, t_gt_norm = R_gt.to(out["R"].dtype), t_gt_norm.to(out["t"].dtype)
