@@ -63,7 +63,8 @@ def infer(n):
     return run
 
 model.train()
-rows = {"feature caching (prefix, batch 32)": timed(cache, 32), "training step (cached, batch 32)": timed(train, 32)}
+rows = {"feature caching (prefix, batch 32)": timed(cache, 32)}
+rows["training step (cached, batch 32)"] = timed(train, 32)
 model.eval()
 rows["inference (batch 1)"] = timed(infer(1), 1)
 rows["inference (batch 8)"] = timed(infer(8), 8)
@@ -91,7 +92,8 @@ def main() -> None:
         t = tuned["rows"][name]
         print(
             f"{name:38s} {d['ms_per_image']:14.2f} {t['ms_per_image']:12.2f} "
-            f"{d['ms_per_image'] / t['ms_per_image']:6.2f} {d['faults_per_image']:8.0f} -> {t['faults_per_image']:<8.0f}"
+            f"{d['ms_per_image'] / t['ms_per_image']:6.2f} "
+            f"{d['faults_per_image']:8.0f} -> {t['faults_per_image']:<8.0f}"
         )
 
 

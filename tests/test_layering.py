@@ -42,7 +42,11 @@ def _package(module: str) -> str:
     parts = module.split(".")
     if len(parts) == 1:
         return ROOT
-    return ROOT if parts[1] in ("__init__", "_files", "_lazy", "_malloc", "_typed_config", "errors") else parts[1]
+    return (
+        ROOT
+        if parts[1] in ("__init__", "_files", "_lazy", "_malloc", "_typed_config", "errors")
+        else parts[1]
+    )
 
 
 def imported_modules(path: Path, src: Path) -> list[tuple[int, str]]:

@@ -27,7 +27,9 @@ def _faults_after_the_first(mode: str, env_extra: dict | None = None) -> tuple[s
     import os
 
     env = {**os.environ, **(env_extra or {})}
-    out = subprocess.run([sys.executable, "-c", PROBE, mode], capture_output=True, text=True, env=env, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE, mode], capture_output=True, text=True, env=env, check=True
+    )
     applied, faults = out.stdout.split()
     return applied, int(faults)
 

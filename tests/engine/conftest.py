@@ -55,7 +55,7 @@ def tiny_dataset(tmp_path_factory):
 
 @pytest.fixture
 def small_synth(tmp_path):
-    """Render a small BOP dataset of the named catalogue objects (12 training, 2 test images) under tmp_path."""
+    """Render a small BOP dataset of the named catalogue objects (12 training, 2 test images)."""
     from cov2pose.data.synthetic import generate_dataset
 
     def make(name: str, objects: list[str]):

@@ -10,7 +10,12 @@ import pytest
 from cov2pose.engine.ablation import STUDIES, render_study, summarise_study
 
 TINY_SYNTH = ["synth.n_train=14", "synth.n_test=3", "synth.width=128", "synth.height=96", "synth.workers=1"]
-TINY_MODEL = ["model.pretrained=false", "model.input_size=[64,96]", "trainer.max_epochs=1", "trainer.batch_size=4"]
+TINY_MODEL = [
+    "model.pretrained=false",
+    "model.input_size=[64,96]",
+    "trainer.max_epochs=1",
+    "trainer.batch_size=4",
+]
 
 
 def test_benchmark_config_is_lm_like_with_three_kinds_of_object():
@@ -79,7 +84,9 @@ def test_ablation_study_runs_variants_by_seeds_and_resumes(tmp_path, monkeypatch
     from cov2pose.engine.ablation import run_study
     from cov2pose.engine.config import load_config
 
-    base = load_config("demo", [*TINY_SYNTH, *TINY_MODEL, "trainer.progress_bar=false", "trainer.log_every_n_steps=1"])
+    base = load_config(
+        "demo", [*TINY_SYNTH, *TINY_MODEL, "trainer.progress_bar=false", "trainer.log_every_n_steps=1"]
+    )
     out = tmp_path / "study"
     table = run_study(base, "paper", out, seeds=[0], variants=["full", "no_reeig"], progress=False)
     assert set(table["variants"]) == {"full", "no_reeig"}
@@ -117,7 +124,9 @@ def test_figure1_command_compares_fixed_and_random_backgrounds(tmp_path):
 def test_ablate_command_names_an_unknown_variant_in_one_line(tmp_path, capsys):
     from cov2pose.cli import main
 
-    assert main(["ablate", "--config", "demo", "--variants", "full", "typo", "--out", str(tmp_path / "s")]) == 2
+    assert (
+        main(["ablate", "--config", "demo", "--variants", "full", "typo", "--out", str(tmp_path / "s")]) == 2
+    )
     err = capsys.readouterr().err
     assert err.startswith("cov2pose ablate: --variants typo: unknown") and err.count("\n") == 1
     assert not (tmp_path / "s").exists()

@@ -5,16 +5,14 @@
 # - backbone: the ImageNet-pretrained EfficientNet-Lite0 that PyPI ships, at 256 x 192 (a 6 x 8 feature map,
 #   so a 48 x 48 spatial covariance); its early stages are frozen and run once per image
 #   (data.cache_features), its last stage and head convolution train with the SPD head.
-# - budget: caching an image costs about as much as three training epochs over it, and the head overfits
+# - budget: caching an image costs about as much as seven training epochs over it, and the head overfits
 #   a small set (no augmentation on cached features), so many images and few epochs beat few images and
-#   many epochs at the same CPU time; Adam at 3e-3 converges faster than 1e-3 here; a warm-up + cosine
-#   decay ends with the budget (the plateau scheduler never fired in 13 epochs). Sized for about 5 minutes
-#   on a 2-core CPU (docs/RECIPE.md).
+#   many epochs at the same CPU time; Adam at 3e-3 converges faster than 1e-3 here.
 name: demo
 seed: 0
 synth:
   objects: [duck]
-  n_train: 5000
+  n_train: 6000
   n_test: 200
   width: 256
   height: 192
@@ -49,10 +47,11 @@ model:
 optim:
   lr: 3.0e-3
   stiefel_lr: 1.0e-2
-  schedule: cosine  # decays within the budget (the plateau scheduler never fired in 13 epochs)
+  # schedule: plateau (the default; it does not fire within 13 epochs, so the rate stays 3e-3): a warm-up +
+  # cosine decay scored lower at this budget (67.5% vs 73-78.5%; docs/RECIPE.md), the run is still learning
 trainer:
   out_dir: cov2pose-demo/run
-  max_epochs: 9
+  max_epochs: 13
   batch_size: 32
   accelerator: cpu
   log_every_n_steps: 10
