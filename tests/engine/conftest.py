@@ -33,45 +33,30 @@ TINY_OVERRIDES = [
 ]
 
 
+def _render_small(root, objects: list[str], **counts) -> None:
+    """A 128 x 96 synthetic BOP dataset without occluders or depth (the engine tests' data)."""
+    from cov2pose.data.synthetic import generate_dataset
+
+    generate_dataset(
+        root, objects=objects, width=128, height=96, occluders=0, progress=False, write_depth=False, **counts
+    )
+
+
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory):
     """A BOP dataset with one object (the duck): 20 training and 6 test images of 128 x 96."""
-    from cov2pose.data.synthetic import generate_dataset
-
     root = tmp_path_factory.mktemp("tiny") / "data"
-    generate_dataset(
-        root,
-        objects=["duck"],
-        n_train=20,
-        n_test=6,
-        width=128,
-        height=96,
-        occluders=0,
-        progress=False,
-        write_depth=False,
-    )
+    _render_small(root, ["duck"], n_train=20, n_test=6)
     return root
 
 
 @pytest.fixture
 def small_synth(tmp_path):
     """Render a small BOP dataset of the named catalogue objects (12 training, 2 test images)."""
-    from cov2pose.data.synthetic import generate_dataset
 
     def make(name: str, objects: list[str]):
         root = tmp_path / name
-        generate_dataset(
-            root,
-            objects=objects,
-            n_train=12,
-            n_test=2,
-            width=128,
-            height=96,
-            occluders=0,
-            progress=False,
-            write_depth=False,
-            preview=False,
-        )
+        _render_small(root, objects, n_train=12, n_test=2, preview=False)
         return root
 
     return make
