@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import signal
 
 import lightning.pytorch as pl
@@ -124,6 +125,19 @@ def test_resumed_run_continues_where_it_stopped(tiny_cfg, tmp_path):
     assert meta_split["global_step"] == meta_full["global_step"] > 0
     for key, value in state_full.items():
         torch.testing.assert_close(state_split[key], value, rtol=1e-5, atol=1e-6, msg=key)
+
+
+def test_resume_with_another_network_is_refused_and_leaves_the_run_alone(tiny_cfg, tmp_path, capsys):
+    out = f"trainer.out_dir={tmp_path / 'run'}"
+    [first] = train(tiny_cfg(out, "trainer.max_epochs=1", "trainer.limit_train_batches=1"))
+    # without a progress bar each epoch still reports one line
+    assert re.search(r"obj_000001 epoch 1/1 \(\d+ s\): train/loss [\d.]+, val/loss", capsys.readouterr().err)
+    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("*") if p.is_file()}
+    changed = tiny_cfg(out, "trainer.max_epochs=2", "trainer.resume=auto", "model.reeig=false")
+    with pytest.raises(ValueError, match=r"cannot resume.*model\.reeig: True -> False"):
+        train(changed)
+    after = {p: p.stat().st_mtime_ns for p in (tmp_path / "run").rglob("*") if p.is_file()}
+    assert first.status == "finished" and after == before
 
 
 class _SendAt(pl.Callback):

@@ -17,6 +17,7 @@ Run layout (``trainer.out_dir``)::
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import sys
 import time
@@ -123,6 +124,33 @@ class FaultHandler(pl.Callback):
         self.saved = path
 
 
+class EpochLog(pl.Callback):
+    """Without a progress bar, one line per epoch on stderr (the log of a long unattended run):
+    ``obj_000001 epoch 3/13 (45 s): train/loss 0.52, val/loss 0.61, val/rotation_error_deg 7.4, ...``."""
+
+    KEYS = ("train/loss_epoch", "val/loss", "val/rotation_error_deg", "val/translation_error", "val/add_s")
+
+    def __init__(self, run_name: str):
+        self.run_name = run_name
+        self.tic = time.perf_counter()
+
+    def on_train_epoch_start(self, trainer, module) -> None:
+        self.tic = time.perf_counter()
+
+    def on_train_epoch_end(self, trainer, module) -> None:
+        metrics = trainer.callback_metrics
+        parts = [
+            f"{key.removesuffix('_epoch')} {float(metrics[key]):.4g}" for key in self.KEYS if key in metrics
+        ]
+        seconds = time.perf_counter() - self.tic
+        print(
+            f"{self.run_name} epoch {trainer.current_epoch + 1}/{trainer.max_epochs} ({seconds:.0f} s): "
+            + ", ".join(parts),
+            file=sys.stderr,
+            flush=True,
+        )
+
+
 def _callbacks(
     cfg: Config, run_dir: Path, extra: list[pl.Callback]
 ) -> tuple[list[pl.Callback], FaultHandler]:
@@ -141,6 +169,8 @@ def _callbacks(
     callbacks = [checkpoints, SafeExport(run_dir, checkpoints), faults, LearningRateMonitor("epoch"), *extra]
     if cfg.trainer.progress_bar:
         callbacks.append(TQDMProgressBar(refresh_rate=1))
+    else:
+        callbacks.append(EpochLog(run_dir.name))
     return callbacks, faults
 
 
@@ -151,12 +181,23 @@ def subsample_points(points: np.ndarray, count: int, seed: int = 0) -> np.ndarra
     return points[np.random.default_rng(seed).choice(len(points), count, replace=False)]
 
 
-def check_resume_checkpoint(path: Path, obj_id: int) -> None:
-    """Refuse an unsafe or corrupted resume checkpoint, or one made for another object, before training."""
+def check_resume_checkpoint(path: Path, obj_id: int, model_section: dict | None = None) -> None:
+    """Refuse an unsafe or corrupted resume checkpoint, one made for another object, or (``model_section``:
+    the config's ``model`` section as a dict) one made with another network, before training."""
     load_lightning_checkpoint(path)
     meta = read_metadata(path)
     if int(meta.get("obj_id", obj_id)) != int(obj_id):
         raise ValueError(f"{path}: checkpoint made for object {meta.get('obj_id')}, not object {obj_id}")
+    stored = (meta.get("config") or {}).get("model")
+    if model_section is not None and isinstance(stored, dict):
+        stored, model_section = json.loads(json.dumps(stored)), json.loads(json.dumps(model_section))
+        changed = sorted(k for k in set(stored) | set(model_section) if stored.get(k) != model_section.get(k))
+        if changed:
+            details = ", ".join(f"model.{k}: {stored.get(k)!r} -> {model_section.get(k)!r}" for k in changed)
+            raise ValueError(
+                f"{path}: cannot resume, the checkpoint's network differs from the config's ({details}); "
+                "undo the change or train into another trainer.out_dir"
+            )
 
 
 def resume_checkpoint(cfg: Config, run_dir: Path, obj_id: int) -> Path | None:
@@ -181,7 +222,7 @@ def resume_checkpoint(cfg: Config, run_dir: Path, obj_id: int) -> Path | None:
             "another trainer.out_dir (nothing was overwritten)"
         )
     if resume is not None:
-        check_resume_checkpoint(resume, obj_id)
+        check_resume_checkpoint(resume, obj_id, cfg.to_dict()["model"])
     return resume
 
 
