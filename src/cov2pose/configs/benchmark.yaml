@@ -5,8 +5,9 @@
 #   views (upper hemisphere, every azimuth, +-45 degrees about the optical axis), two occluders with object
 #   visibility down to 0.3, random backgrounds, noise and blur; 12,000 training and 300 test images, JPEG.
 # - recipe: the CPU recipe of docs/RECIPE.md (what won on this benchmark): the frozen early stages of the
-#   ImageNet EfficientNet-Lite0 run once per image (data.cache_features), its last two stages train with the
-#   head, Adam at 1e-3 with a warm-up and a cosine decay that ends with the budget, the symmetry-aware
+#   ImageNet EfficientNet-Lite0 run once per image (data.cache_features), its last three stages train with
+#   the head (one stage: ~66 degrees of rotation error after 4 epochs, two: ~30, three: 24 after 2 of 4
+#   epochs), Adam at 1e-3 with a warm-up and a cosine decay that ends with the budget, the symmetry-aware
 #   rotation loss (plain eq. 10 for objects without symmetries).
 name: benchmark
 seed: 0
@@ -44,7 +45,7 @@ model:
   head: spd
   spd_dims: null  # automatic: 48 -> 32 -> 16 -> 8 -> 4
   head_dtype: float64
-  trainable_stages: 2
+  trainable_stages: 3
 loss:
   kind: symmetric
 optim:

@@ -85,7 +85,9 @@ STUDIES["recipe"] = Study(
         "spd_k1_plateau_lr3e-3": ("model.trainable_stages=1", "optim.schedule=plateau", "optim.lr=3e-3"),
         "spd_k1_cosine": ("model.trainable_stages=1",),
         "spd_k2_cosine": ("model.trainable_stages=2",),
+        "spd_k2_constant_lr": ("model.trainable_stages=2", "optim.schedule=plateau"),  # never fires: constant
         "spd_k2_cosine_trace": ("model.trainable_stages=2", "model.cov_normalize=trace"),
+        "spd_k3_cosine": ("model.trainable_stages=3",),
         "gap_mlp_k1_cosine": ("model.trainable_stages=1", "model.head=gap_mlp"),
         "gap_mlp_k2_cosine": ("model.trainable_stages=2", "model.head=gap_mlp"),
     },
