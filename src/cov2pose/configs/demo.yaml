@@ -4,15 +4,15 @@
 #   views from a restricted part of the view sphere (see synth.scene);
 # - backbone: the ImageNet-pretrained EfficientNet-Lite0 that PyPI ships, at 256 x 192 (a 6 x 8 feature map,
 #   so a 48 x 48 spatial covariance); its early stages are frozen and run once per image
-#   (data.cache_features), its last stage and head convolution train with the SPD head.
-# - budget: caching an image costs about as much as seven training epochs over it, and the head overfits
-#   a small set (no augmentation on cached features), so many images and few epochs beat few images and
-#   many epochs at the same CPU time; Adam at 3e-3 converges faster than 1e-3 here.
+#   (data.cache_features), its last two stages and head convolution train with the SPD head.
+# - budget (docs/RECIPE.md, section 4): two trainable stages learn these views in 3 epochs (94% ADD(-S) on
+#   6,000 images; one trainable stage reached 71.5% after 13 epochs, in more time); a warm-up + cosine decay
+#   that ends with the budget lets 5,000 images do what 6,000 at a constant rate do; Adam at 3e-3.
 name: demo
 seed: 0
 synth:
   objects: [duck]
-  n_train: 6000
+  n_train: 5000
   n_test: 200
   width: 256
   height: 192
@@ -43,20 +43,19 @@ model:
   pool_to: null
   head_dtype: float64
   freeze_backbone: false
-  trainable_stages: 1  # the last stage (and conv_head) of the backbone trains
+  trainable_stages: 2  # the last two stages (and conv_head) of the backbone train
 optim:
   lr: 3.0e-3
   stiefel_lr: 1.0e-2
-  # schedule: plateau (the default; it does not fire within 13 epochs, so the rate stays 3e-3): a warm-up +
-  # cosine decay scored lower at this budget (67.5% vs 73-78.5%; docs/RECIPE.md), the run is still learning
+  schedule: cosine  # a linear warm-up, then a cosine decay to 0 at the last step
 trainer:
   out_dir: cov2pose-demo/run
-  max_epochs: 13
+  max_epochs: 3
   batch_size: 32
   accelerator: cpu
   log_every_n_steps: 10
 demo:
   quick:  # `cov2pose demo --quick`: fewer images and epochs (about a minute; checks the pipeline, low accuracy)
-    - synth.n_train=800
+    - synth.n_train=1000
     - synth.n_test=100
-    - trainer.max_epochs=12
+    - trainer.max_epochs=4
