@@ -12,7 +12,7 @@
 Random initialisation (timing only). Times are the best of N repetitions (the least disturbed on a shared
 machine); ``--clock cpu`` uses process CPU time instead of wall time (it sums the threads).
 
-Run: OMP_NUM_THREADS=2 python benchmarks/bench_latency.py [--quick] [--clock cpu]
+Run: OMP_NUM_THREADS=2 python benchmarks/bench_latency.py [--quick] [--clock cpu] [--part split|resolution]
 """
 
 from __future__ import annotations
@@ -125,14 +125,17 @@ def supplementary_table(quick: bool) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    parser.add_argument("--part", choices=("all", "split", "resolution"), default="all", help="1, 2 or both")
     timing.add_clock_arguments(parser)
     args = parser.parse_args()
     global CLOCK
     CLOCK = timing.clock_from(args)
     print(f"clock: {args.clock}, {args.threads} threads, best of N repetitions")
     t0 = time.perf_counter()
-    latency_table(args.quick)
-    supplementary_table(args.quick)
+    if args.part in ("all", "split"):
+        latency_table(args.quick)
+    if args.part in ("all", "resolution"):
+        supplementary_table(args.quick)
     print(f"\n(total benchmark time {time.perf_counter() - t0:.0f} s)")
 
 

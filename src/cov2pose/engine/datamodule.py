@@ -11,6 +11,8 @@ loss, a fraction of the cost on a CPU.
 
 from __future__ import annotations
 
+import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -249,7 +251,13 @@ class PoseDataModule(pl.LightningDataModule):
 
         def compute(paths):
             images = ImageListDataset(paths, transform)
-            return extract_features(extractor, images, self.batch_size, progress=self.progress)
+            if not self.progress:  # no bar: say what the next minutes are spent on, and how long it took
+                print(f"caching backbone features of {len(paths)} images ...", file=sys.stderr, flush=True)
+            tic = time.perf_counter()
+            features = extract_features(extractor, images, self.batch_size, progress=self.progress)
+            if not self.progress:
+                print(f"cached in {time.perf_counter() - tic:.0f} s", file=sys.stderr, flush=True)
+            return features
 
         return self.cache.features(self._cache_images(), compute)
 
