@@ -90,6 +90,7 @@ STUDIES["recipe"] = Study(
         "spd_k3_cosine": ("model.trainable_stages=3",),
         "gap_mlp_k1_cosine": ("model.trainable_stages=1", "model.head=gap_mlp"),
         "gap_mlp_k2_cosine": ("model.trainable_stages=2", "model.head=gap_mlp"),
+        "gap_mlp_k3_cosine": ("model.trainable_stages=3", "model.head=gap_mlp"),
     },
     metric="add(-s)",
     paper_table="the CPU recipe (not in the paper)",
