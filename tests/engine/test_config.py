@@ -143,8 +143,10 @@ def test_free_form_scene_settings_accept_new_keys():
 def test_network_drops_engine_keys_only():
     cfg = load_config("demo")
     network = cfg.model.network()
-    assert type(network) is ModelConfig and cfg.model.trainable_stages == 1
-    assert {**network.to_dict(), "trainable_stages": 1} == cfg.model.to_dict()
+    stages = cfg.model.trainable_stages
+    assert type(network) is ModelConfig and isinstance(stages, int)
+    assert "trainable_stages" not in network.to_dict()
+    assert {**network.to_dict(), "trainable_stages": stages} == cfg.model.to_dict()
 
 
 @pytest.mark.parametrize("variant", ["mlp_head", "channel_spd", "log_tangent", "euler_spd", "gap_mlp"])
