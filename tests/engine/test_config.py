@@ -188,7 +188,13 @@ def test_a_checkpoint_config_of_cov2pose_0_1_0_still_loads():
     # JSON as cov2pose 0.1.0 stored it in a checkpoint's metadata (plain dicts, the demo config)
     old = json.loads((FIXTURES / "checkpoint_config_v0.1.0.json").read_text())
     cfg = Config.from_dict(old["config"])
-    then = ["synth.n_train=6000", "trainer.max_epochs=13", "optim.schedule=plateau"]  # 0.1.0's demo budget
+    then = [  # 0.1.0's demo recipe and budget
+        "synth.n_train=6000",
+        "trainer.max_epochs=13",
+        "optim.schedule=plateau",
+        "model.trainable_stages=1",
+        "demo.quick=[synth.n_train=800, synth.n_test=100, trainer.max_epochs=12]",
+    ]
     expected = load_config("demo", ["data.root=/data/demo/data", "trainer.out_dir=/data/demo/run", *then])
     assert cfg == expected
     assert ModelConfig.from_dict(old["model_config"]) == expected.model.network()
