@@ -279,7 +279,7 @@ def _bop_scores(
 ) -> tuple[dict[str, Any], np.ndarray]:
     """ADD(-S), AUCs and error statistics of one object, and its ADD(-S) errors relative to the diameter."""
     from cov2pose.data.bop import load_model_points
-    from cov2pose.metrics import add_batch, adi_batch, object_scores, rotation_error_deg, translation_error
+    from cov2pose.metrics import add_batch, adi_batch, object_scores, translation_error
 
     info = target.meta.get("model_info") or {}
     points = np.asarray(load_model_points(data_root, target.obj_id), dtype=np.float64)
@@ -287,7 +287,7 @@ def _bop_scores(
     poses = (found.R_pred, found.t_pred, found.R_gt, found.t_gt)
     add_err, adi_err = add_batch(*poses, points), adi_batch(*poses, points)
     paper = object_scores(add_err, adi_err, diameter, symmetric)
-    rot = np.asarray(rotation_error_deg(found.R_pred, found.R_gt))
+    rot = _rotation_error_deg(found.R_pred, found.R_gt, info.get("symmetries") if symmetric else None)
     trans = np.asarray(translation_error(found.t_pred, found.t_gt))
     add_s = adi_err if symmetric else add_err
     scores = {
@@ -302,9 +302,31 @@ def _bop_scores(
         "translation_error_mm_median": float(np.median(trans)),
         "depth_error_mm_mean": float(np.abs(found.t_pred[:, 2] - found.t_gt[:, 2]).mean()),
         "symmetric": symmetric,
+        "rotation_error_up_to_symmetry": bool(symmetric and info.get("symmetries")),
         "diameter_mm": diameter,
     }
     return scores, add_s / diameter
+
+
+def _rotation_error_deg(R_pred: np.ndarray, R_gt: np.ndarray, symmetries: dict | None) -> np.ndarray:
+    """Angle of R_pred^T R_gt in degrees; for an object with declared symmetries (the checkpoint's
+    ``model_info["symmetries"]``: discrete rotations and a continuous axis) the least angle over them, since
+    the plain angle of a symmetric object's pose measures an ambiguity, not an error."""
+    from cov2pose.metrics import rotation_error_deg
+
+    if not symmetries:
+        return np.asarray(rotation_error_deg(R_pred, R_gt))
+    from cov2pose.pose import symmetric_geodesic_distance
+
+    discrete = np.asarray(symmetries.get("discrete") or [], dtype=np.float64).reshape(-1, 3, 3)
+    axis = symmetries.get("axis")
+    radians = symmetric_geodesic_distance(
+        torch.as_tensor(R_pred, dtype=torch.float64),
+        torch.as_tensor(R_gt, dtype=torch.float64),
+        torch.as_tensor(discrete) if len(discrete) else None,
+        torch.as_tensor(axis, dtype=torch.float64) if axis is not None else None,
+    )
+    return np.degrees(radians.numpy())
 
 
 def _camera_scores(kind: str, found: Predictions) -> dict[str, Any]:
@@ -370,12 +392,15 @@ def render_report(metrics: dict[str, Any]) -> str:
             "|---|---:|---:|---:|---:|",
         ]
         for obj_id, s in sorted(per_object.items()):
+            mark = "*" if s.get("rotation_error_up_to_symmetry") else ""
             lines.append(
-                f"| {obj_id} | {s['count']} "
+                f"| {obj_id}{mark} | {s['count']} "
                 f"| {s['rotation_error_deg_mean']:.1f} / {s['rotation_error_deg_median']:.1f}"
                 f" | {s['translation_error_mm_mean']:.1f} / {s['translation_error_mm_median']:.1f}"
                 f" | {s['depth_error_mm_mean']:.1f} |"
             )
+        if any(s.get("rotation_error_up_to_symmetry") for s in per_object.values()):
+            lines += ["", "\\* rotation error up to the symmetries declared in models_info.json"]
     else:
         keys = [k for k in metrics["mean"]]
         lines += ["| Object | " + " | ".join(keys) + " |", "|---|" + "---:|" * len(keys)]
