@@ -32,9 +32,13 @@ def _assert_rotations(rows):
         assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-6)
 
 
-def test_evaluate_scores_fallback_rotations_zero_and_counts_them(blind_checkpoint, tiny_dataset, tmp_path):
+def test_evaluate_scores_fallback_rotations_zero_and_counts_them(
+    blind_checkpoint, tiny_dataset, tmp_path, capsys
+):
     out = tmp_path / "eval"
-    assert main(["evaluate", str(blind_checkpoint), "--data", str(tiny_dataset), "--out", str(out)]) == 0
+    argv = ["evaluate", str(blind_checkpoint), "--data", str(tiny_dataset), "--out", str(out)]
+    assert main([*argv, "--no-progress"]) == 0
+    assert "evaluate obj" not in capsys.readouterr().err  # --no-progress: no progress bar
     rows = read_results_csv(out / "results.csv")
     assert rows and all(row["score"] == 0.0 for row in rows)
     _assert_rotations(rows)
