@@ -123,7 +123,7 @@ def claim_output_dir(
         write_text_atomic(path / MARKER, text + "\n")
     for entry in path.iterdir():
         if entry.name != MARKER and any(fnmatch.fnmatchcase(entry.name, pattern) for pattern in owned):
-            shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
+            _remove(entry)
     return path
 
 
@@ -145,8 +145,13 @@ def writing_into(
             shutil.rmtree(path, ignore_errors=True)
         elif fresh:
             for entry in path.iterdir():
-                shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
+                _remove(entry)
         raise
+
+
+def _remove(entry: Path) -> None:
+    """Delete a file, a link (not what it points to) or a folder tree."""
+    shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
 
 
 _NOTE = "written by `cov2pose {0}`; `cov2pose {0}` may replace what it wrote here, and nothing else"

@@ -49,3 +49,11 @@ def test_the_report_marks_errors_taken_up_to_symmetry():
     report = render_report(metrics)
     assert "| 2* | 3 |" in report and "| 1 | 3 |" in report
     assert "rotation error up to the symmetries declared in models_info.json" in report
+
+
+def test_without_symmetries_it_is_the_angle_of_the_relative_rotation():
+    R_pred = Rotation.random(20, random_state=1).as_matrix()
+    R_gt = Rotation.random(20, random_state=2).as_matrix()
+    expected = np.degrees(Rotation.from_matrix(np.swapaxes(R_pred, 1, 2) @ R_gt).magnitude())  # scipy's truth
+    for symmetries in (None, {"discrete": [], "axis": None}):
+        np.testing.assert_allclose(_rotation_error_deg(R_pred, R_gt, symmetries), expected, atol=1e-6)

@@ -310,23 +310,13 @@ def _bop_scores(
 
 def _rotation_error_deg(R_pred: np.ndarray, R_gt: np.ndarray, symmetries: dict | None) -> np.ndarray:
     """Angle of R_pred^T R_gt in degrees; for an object with declared symmetries (the checkpoint's
-    ``model_info["symmetries"]``: discrete rotations and a continuous axis) the least angle over them, since
-    the plain angle of a symmetric object's pose measures an ambiguity, not an error."""
-    from cov2pose.metrics import rotation_error_deg
+    ``model_info["symmetries"]``) the least angle over them, since the plain angle of a symmetric object's
+    pose measures an ambiguity, not an error. Without symmetries it is the plain geodesic angle."""
+    from cov2pose.pose import symmetric_geodesic_distance, symmetry_tensors
 
-    if not symmetries:
-        return np.asarray(rotation_error_deg(R_pred, R_gt))
-    from cov2pose.pose import symmetric_geodesic_distance
-
-    discrete = np.asarray(symmetries.get("discrete") or [], dtype=np.float64).reshape(-1, 3, 3)
-    axis = symmetries.get("axis")
-    radians = symmetric_geodesic_distance(
-        torch.as_tensor(R_pred, dtype=torch.float64),
-        torch.as_tensor(R_gt, dtype=torch.float64),
-        torch.as_tensor(discrete) if len(discrete) else None,
-        torch.as_tensor(axis, dtype=torch.float64) if axis is not None else None,
-    )
-    return np.degrees(radians.numpy())
+    discrete, axis = symmetry_tensors(symmetries, torch.float64)
+    R_pred, R_gt = (torch.as_tensor(R, dtype=torch.float64) for R in (R_pred, R_gt))
+    return np.degrees(symmetric_geodesic_distance(R_pred, R_gt, discrete, axis).numpy())
 
 
 def _camera_scores(kind: str, found: Predictions) -> dict[str, Any]:

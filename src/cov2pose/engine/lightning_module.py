@@ -22,6 +22,7 @@ from cov2pose.pose import (
     point_pose_loss,
     pose_loss,
     symmetric_geodesic_distance,
+    symmetry_tensors,
 )
 
 
@@ -109,11 +110,8 @@ class PoseLitModule(pl.LightningModule):
         self.loss_kind = loss_kind
         if loss_kind == "points" and (self.points is None or not self.diameter):
             raise ValueError("loss.kind=points needs the object's model points and diameter")
-        symmetries = symmetries or {}
-        discrete = torch.as_tensor(symmetries.get("discrete") or [], dtype=torch.float32).reshape(-1, 3, 3)
+        discrete, self.symmetry_axis = symmetry_tensors(symmetries)
         self.register_buffer("symmetry_rotations", discrete, persistent=False)
-        axis = symmetries.get("axis")
-        self.symmetry_axis = None if axis is None else torch.as_tensor(axis, dtype=torch.float32)
 
     # ----------------------------------------------------------------- steps
     def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
@@ -259,9 +257,7 @@ class PoseLitModule(pl.LightningModule):
         from cov2pose.engine.checkpoint import DIGEST_KEY, lightning_checkpoint_digest
 
         checkpoint["cov2pose"] = self.export_metadata()
-        checkpoint[DIGEST_KEY] = lightning_checkpoint_digest(
-            checkpoint
-        )  # checked by load_lightning_checkpoint
+        checkpoint[DIGEST_KEY] = lightning_checkpoint_digest(checkpoint)  # checked at load
 
     def export_metadata(self) -> dict[str, Any]:
         """Everything a user of the weights needs, as plain JSON types."""

@@ -34,7 +34,13 @@ from .rotation import (
     skew,
     valid_6d,
 )
-from .symmetry import add_distances, symmetric_geodesic_distance, symmetric_rotation_loss, transform_points
+from .symmetry import (
+    add_distances,
+    symmetric_geodesic_distance,
+    symmetric_rotation_loss,
+    symmetry_tensors,
+    transform_points,
+)
 
 __all__ = [
     "TranslationNormalizer",
@@ -63,6 +69,7 @@ __all__ = [
     "skew",
     "symmetric_geodesic_distance",
     "symmetric_rotation_loss",
+    "symmetry_tensors",
     "transform_points",
     "translation_error",
     "valid_6d",

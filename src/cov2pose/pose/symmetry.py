@@ -9,6 +9,8 @@ is the default training loss.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import torch
 
 from ._checks import check_trailing_shape
@@ -56,6 +58,18 @@ def add_distances(
     else:
         dist = torch.linalg.vector_norm(pred - gt, dim=-1)
     return dist.mean(dim=-1)
+
+
+def symmetry_tensors(
+    symmetries: Mapping | None, dtype: torch.dtype = torch.float32
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """An object's symmetries as JSON types (``{"discrete": [3 x 3 lists], "axis": [x, y, z] or None}``, as
+    checkpoints and ``cov2pose.data.bop_objects.symmetry_rotations`` store them; None: no symmetry) ->
+    (discrete (K, 3, 3), K >= 0; axis (3,) or None), the arguments of :func:`symmetric_geodesic_distance`."""
+    symmetries = symmetries or {}
+    discrete = torch.as_tensor(symmetries.get("discrete") or [], dtype=dtype).reshape(-1, 3, 3)
+    axis = symmetries.get("axis")
+    return discrete, None if axis is None else torch.as_tensor(axis, dtype=dtype)
 
 
 def symmetric_geodesic_distance(

@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 from torch.autograd.function import once_differentiable
 
-from cov2pose.spd._checks import SPD_DTYPES, check_spd_dtype, check_square, sym, symmetry_tolerance
+from cov2pose.spd._checks import check_spd_dtype, check_square, sym, symmetry_tolerance
 from cov2pose.spd.functional import _check_eps, _reeig_unchecked, _reeig_with_stats, logeig
 from cov2pose.spd.stiefel import Stiefel, StiefelParameter
 
@@ -87,7 +87,7 @@ class BiMap(nn.Module):
             raise ValueError(
                 f"BiMap: expected integers 1 <= n_out <= n_in, got n_in={n_in!r}, n_out={n_out!r}"
             )
-        if dtype is not None and dtype not in SPD_DTYPES:
+        if dtype is not None:
             check_spd_dtype(torch.empty(0, dtype=dtype), "BiMap dtype")
         self.n_in, self.n_out = n_in, n_out
         self.weight = StiefelParameter(Stiefel().random(n_in, n_out, dtype=dtype, device=device))
