@@ -84,6 +84,8 @@ def check_output_dir(
     if not path.is_dir() or not any(path.iterdir()):
         return False
     owner = marker_command(path)
+    if owner == command and not holds_output(path):  # a killed first run: nothing to keep
+        return False
     if owner in (command, *accept) or (owner is None and legacy is not None and legacy(path)):
         if overwrite_option is not None:
             raise FileExistsError(
@@ -107,46 +109,179 @@ def claim_output_dir(
     legacy: Callable[[Path], bool] | None = None,
     what: str = "--out",
 ) -> Path:
-    """Check ``path`` (:func:`check_output_dir`), create it, mark it and remove the ``owned`` entries in it.
+    """Check ``path`` (:func:`check_output_dir`), create it and mark it; remove the ``owned`` entries in it.
 
-    ``owned``: names (or glob patterns) of the entries the command writes afresh, removed first so that no
-    stale output of an earlier run survives next to the new one. Nothing else in the folder is touched. A
-    folder marked by an accepted other command keeps its marker.
+    For commands that write in place (train, ablate: a resumable run keeps what it finished); the others
+    write through :func:`writing_into`. ``owned``: names (or glob patterns) of the entries the command
+    writes afresh, removed first so that no stale output of an earlier run survives next to the new one.
+    Nothing else in the folder is touched. A folder marked by an accepted other command keeps its marker.
     """
     path = Path(path)
     check_output_dir(path, command, accept=accept, legacy=legacy, what=what)
     path.mkdir(parents=True, exist_ok=True)
-    if marker_command(path) not in (command, *accept):
-        text = json.dumps(
-            {"command": command, "written_by": "cov2pose", "note": _NOTE.format(command)}, indent=2
-        )
-        write_text_atomic(path / MARKER, text + "\n")
+    _mark(path, command, accept)
     for entry in path.iterdir():
         if entry.name != MARKER and any(fnmatch.fnmatchcase(entry.name, pattern) for pattern in owned):
             _remove(entry)
     return path
 
 
+STAGING = ".cov2pose-staging-"  # a run's output before it is swapped in; a leftover is a killed run's
+BACKUP = ".cov2pose-backup-"  # the previous output while the new one is swapped in
+
+
 @contextmanager
 def writing_into(
     path: str | os.PathLike, command: str, owned: Sequence[str] = (), **options
 ) -> Iterator[Path]:
-    """:func:`claim_output_dir` for the span of a command: if the command fails there, a folder that was new
-    or empty before is left as it was (removed, or emptied again), so a failed run leaves no partial output
-    that looks like a result."""
+    """The write rule for the span of a command: yields a staging folder inside ``path`` to write to.
+
+    ``path`` is checked (:func:`check_output_dir` with ``options``) and marked. When the block ends without
+    error the staged files replace the files the command wrote there last time (the manifest ``files`` of
+    the marker; a folder of before manifests: its ``owned`` entries), and the manifest becomes the new
+    files. When it fails, the staging folder goes and the previous output stays as it was (a folder that
+    was new is removed again). Leftover staging folders of a killed run are removed first.
+    """
     path = Path(path)
+    check_output_dir(path, command, **options)
     existed = path.is_dir()
-    fresh = not existed or not any(path.iterdir())
-    claimed = claim_output_dir(path, command, owned, **options)
+    fresh = not existed or not holds_output(path)
+    path.mkdir(parents=True, exist_ok=True)
+    accept = tuple(options.get("accept", ()))
+    _mark(path, command, accept)
+    for leftover in path.glob(f"{STAGING}*"):
+        _remove(leftover)
+    staging = path / f"{STAGING}{uuid.uuid4().hex[:8]}"
+    staging.mkdir()
     try:
-        yield claimed
+        yield staging
+        _swap_in(path, staging, command, owned, accept)
     except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
         if fresh and not existed:
             shutil.rmtree(path, ignore_errors=True)
         elif fresh:
-            for entry in path.iterdir():
-                _remove(entry)
+            (path / MARKER).unlink(missing_ok=True)
         raise
+    shutil.rmtree(staging, ignore_errors=True)
+
+
+def manifest(folder: str | os.PathLike, command: str) -> list[str] | None:
+    """The files (relative, ``/``-separated) ``command`` last wrote into ``folder``; None if not recorded."""
+    files = _marker(Path(folder)).get("files", {}).get(command)
+    return [str(f) for f in files] if isinstance(files, list) else None
+
+
+def _marker(folder: Path) -> dict:
+    try:
+        content = json.loads((folder / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return content if isinstance(content, dict) else {}
+
+
+def _mark(path: Path, command: str, accept: Iterable[str], files: dict | None = None) -> None:
+    """Write the marker of ``command`` (an accepted command's marker stays) with the manifests ``files``."""
+    content = _marker(path)
+    current = content.get("command")
+    if current in (command, *accept):
+        owner, manifests = current, dict(content.get("files") or {})
+    else:
+        owner, manifests = command, {}
+    if current == owner and files is None:
+        return
+    manifests.update(files or {})
+    text = {"command": owner, "written_by": "cov2pose", "note": _NOTE.format(owner), "files": manifests}
+    write_text_atomic(path / MARKER, json.dumps(text, indent=2) + "\n")
+
+
+def _files_below(folder: Path) -> list[str]:
+    """Every file (and link) below ``folder``, relative, ``/``-separated."""
+    files = (p for p in folder.rglob("*") if p.is_symlink() or not p.is_dir())
+    return sorted(p.relative_to(folder).as_posix() for p in files)
+
+
+def holds_output(folder: Path) -> bool:
+    """Anything in ``folder`` but the marker and the leftovers of a killed run (staging folders)."""
+    return any(e.name != MARKER and not e.name.startswith(STAGING) for e in folder.iterdir())
+
+
+def _swap_in(path: Path, staging: Path, command: str, owned: Sequence[str], accept: tuple) -> None:
+    """Move the staged files into ``path`` over the command's previous ones (kept in a backup until the new
+    ones are in place: a failure restores them); record the new manifest."""
+    new = _files_below(staging)
+    old = manifest(path, command)
+    if old is None:  # a folder written before manifests: its owned entries, as they were then replaced
+        old = [e.name for e in path.iterdir() if any(fnmatch.fnmatchcase(e.name, p) for p in owned)]
+    backup = path / f"{BACKUP}{uuid.uuid4().hex[:8]}"
+    backed: list[str] = []
+    moved: list[str] = []
+    try:
+        for rel in sorted({*old, *new} - {MARKER}):
+            if _exists(path / rel):  # not when a folder above it went already
+                _move(path / rel, backup / rel)
+                backed.append(rel)
+        for rel in new:
+            _move(staging / rel, path / rel)
+            moved.append(rel)
+        for folder in staging.rglob("*"):  # empty folders the command made (evaluate's vis/ without pictures)
+            if folder.is_dir():
+                (path / folder.relative_to(staging)).mkdir(parents=True, exist_ok=True)
+        _mark(path, command, accept, {command: new})
+    except BaseException:
+        for rel in moved:
+            (path / rel).unlink(missing_ok=True)
+        for rel in backed:
+            _move(backup / rel, path / rel)
+        raise
+    finally:
+        shutil.rmtree(backup, ignore_errors=True)
+    for rel in backed:
+        _prune_empty(path, (path / rel).parent)
+
+
+@contextmanager
+def keeping_previous(path: str | os.PathLike, owned: Sequence[str]) -> Iterator[None]:
+    """For a command that rewrites the ``owned`` entries of ``path`` in place (demo's ``run/``): they are
+    moved aside for its span, removed when it succeeds and put back, over what it wrote under those names,
+    when it fails."""
+    path = Path(path)
+    backup = path / f"{BACKUP}{uuid.uuid4().hex[:8]}"
+
+    def names() -> list[str]:
+        return [
+            e.name
+            for e in path.iterdir()
+            if e.name != MARKER and e != backup and any(fnmatch.fnmatchcase(e.name, p) for p in owned)
+        ]
+
+    previous = names()
+    for name in previous:
+        _move(path / name, backup / name)
+    try:
+        yield
+    except BaseException:
+        for name in names():
+            _remove(path / name)
+        for name in previous:
+            _move(backup / name, path / name)
+        raise
+    finally:
+        shutil.rmtree(backup, ignore_errors=True)
+
+
+def _move(source: Path, target: Path) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if target.is_dir() and not target.is_symlink():  # a folder entry of a legacy output, moved whole
+        shutil.rmtree(target)
+    os.replace(source, target)
+
+
+def _prune_empty(root: Path, folder: Path) -> None:
+    """Remove ``folder`` and its parents below ``root`` while they are empty (the old output's folders)."""
+    while folder != root and root in folder.parents and folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()
+        folder = folder.parent
 
 
 def _remove(entry: Path) -> None:
@@ -191,3 +326,7 @@ def check_output_file(
             "(nothing was changed)"
         )
     return path
+
+
+def _exists(path: Path) -> bool:
+    return path.exists() or path.is_symlink()

@@ -116,12 +116,15 @@ def test_predict_replaces_an_existing_results_file_only_when_asked(command_argv,
 
 def test_evaluate_writes_again_into_its_own_folder_and_keeps_other_files(command_argv, tmp_path):
     out = tmp_path / "eval"
-    assert main(command_argv("evaluate", out, "--num-vis", "1")) == 0
-    (out / "vis" / "stale.png").write_bytes(b"old picture")
+    assert main(command_argv("evaluate", out, "--num-vis", "2")) == 0
+    first = {p.name for p in (out / "vis").iterdir()}
+    (out / "vis" / "mine.png").write_bytes(b"my picture")
     (out / "notes.txt").write_text("mine")
     assert main(command_argv("evaluate", out, "--num-vis", "1")) == 0
     assert (out / "notes.txt").read_text() == "mine"  # not its own: kept
-    assert not (out / "vis" / "stale.png").exists()  # its own vis/ is replaced as a whole
+    assert (out / "vis" / "mine.png").read_bytes() == b"my picture"  # not written by evaluate: kept
+    second = {p.name for p in (out / "vis").iterdir()} - {"mine.png"}
+    assert len(second) < len(first)  # the first run's pictures that the second did not draw are gone
     assert json.loads((out / ".cov2pose.json").read_text())["command"] == "evaluate"
 
 

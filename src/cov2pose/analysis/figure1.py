@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from cov2pose._files import write_text_atomic
 from cov2pose.pose import geodesic_distance
 from cov2pose.spd import logeig, spatial_covariance
 
@@ -255,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     clean = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in result.items()}
-    (out / "figure1.json").write_text(json.dumps(clean, indent=2))
+    write_text_atomic(out / "figure1.json", json.dumps(clean, indent=2) + "\n")
     png = plot_alignment(result, out / "figure1.png", title=f"obj {args.obj_id}, {args.backbone}")
     print(f"wrote {png} and {out / 'figure1.json'}")
     return 0

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from cov2pose._files import write_text_atomic
 from cov2pose.engine.config import Config
 
 MARKER = ".cov2pose-study"
@@ -148,7 +149,7 @@ def run_one(cfg: Config, progress: bool) -> dict[str, Any]:
     metrics["train_s"] = round(train_s, 1)
     metrics["inference_ms_per_image"] = _mean_inference_ms(run_dir / "results.csv")
     metrics["reeig_lifted_fraction"] = {str(r.obj_id): _last_lifted_fraction(r.run_dir) for r in results}
-    done.write_text(json.dumps(metrics, indent=2) + "\n")
+    write_text_atomic(done, json.dumps(metrics, indent=2) + "\n")
     return metrics
 
 
@@ -189,7 +190,7 @@ def run_study(
     out = Path(out).resolve()
     variants = list(variants or study.variants)
     configs = study_configs(base, study, variants, seeds, out)  # a bad variant fails before any write
-    prepare_out_dir(out, MARKER, "cov2pose ablate", clear=())
+    prepare_out_dir(out, MARKER, "cov2pose ablate")
     synthesise_once(next(iter(configs.values())), out / "data", progress)
     if study.symmetric_objects_only:
         configs = {key: _with_symmetric_objects(cfg) for key, cfg in configs.items()}
@@ -198,8 +199,8 @@ def run_study(
         print(f"cov2pose ablate: run {index}/{len(configs)}: {variant}, seed {seed}", flush=True)
         runs[(variant, seed)] = run_one(cfg, progress)
     table = summarise_study(study, runs)
-    (out / "study.json").write_text(json.dumps(table, indent=2) + "\n")
-    (out / "study.md").write_text(render_study(study_name, study, table))
+    write_text_atomic(out / "study.json", json.dumps(table, indent=2) + "\n")
+    write_text_atomic(out / "study.md", render_study(study_name, study, table))
     plot_study(table, study.metric, out / "study.png")
     return table
 
@@ -336,6 +337,8 @@ def plot_study(table: dict[str, Any], metric: str, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from cov2pose.viz.curves import save_figure
+
     names = list(table["variants"])
     ours = [table["variants"][n][metric] for n in names]
     fig, ax = plt.subplots(figsize=(1.2 * len(names) + 2, 4))
@@ -347,6 +350,4 @@ def plot_study(table: dict[str, Any], metric: str, path: Path) -> None:
     ax.set_xticks(x, names, rotation=30, ha="right")
     ax.set_ylabel(f"{metric} %")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)

@@ -21,23 +21,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cov2pose._files import write_text_atomic
 from cov2pose.engine.config import Config
 
 MARKER = ".cov2pose-demo"
 
 
-def prepare_out_dir(out: Path, marker: str, command: str, clear: Sequence[str]) -> None:
+def prepare_out_dir(out: Path, marker: str, command: str) -> None:
     """The write rule of :mod:`cov2pose._files` for ``command`` (``"cov2pose demo"``): refuse a non-empty
-    folder it did not write; in one it wrote, remove the entries named in ``clear`` (a previous run's
-    outputs). ``marker``: the command's own marker file of before the one ``.cov2pose.json`` (a folder with
-    only the old one is still the command's); it is written too."""
+    folder it did not write, mark one it may write. ``marker``: the command's own marker file of before
+    the one ``.cov2pose.json`` (a folder with only the old one is still the command's; it is no longer
+    written)."""
     from cov2pose._files import claim_output_dir
 
     def marked(folder: Path) -> bool:
         return (folder / marker).is_file()
 
-    claim_output_dir(out, command.removeprefix("cov2pose "), clear, legacy=marked)
-    (out / marker).write_text(f"written by {command}; `{command}` may replace what it wrote here\n")
+    claim_output_dir(out, command.removeprefix("cov2pose "), legacy=marked)
 
 
 def synthesise_once(cfg: Config, data_dir: Path, progress: bool) -> bool:
@@ -52,7 +52,7 @@ def synthesise_once(cfg: Config, data_dir: Path, progress: bool) -> bool:
     spec_fields = {k: v for k, v in settings.items() if k != "workers"}  # the synth section, as the spec
     spec = SynthSpec(**spec_fields, write_depth=False)
     generate_dataset(data_dir, spec, workers=cfg.synth.workers, overwrite=True, progress=progress)
-    stamp.write_text(json.dumps(settings, indent=2) + "\n")
+    write_text_atomic(stamp, json.dumps(settings, indent=2) + "\n")
     return True
 
 
@@ -98,13 +98,21 @@ def run_demo(
 
     ``pipeline``: :data:`DEMO` (``configs/demo.yaml``) or :data:`BENCHMARK` (``configs/benchmark.yaml``).
     """
+    from cov2pose._files import keeping_previous
     from cov2pose.engine.config import load_config
-    from cov2pose.engine.evaluation import evaluate
 
     out = Path(out).resolve()
     quick_overrides = list(load_config(pipeline.config).demo.quick) if quick else []
     cfg = demo_config(out, quick_overrides, overrides, progress, pipeline)  # bad overrides fail before writes
-    prepare_out_dir(out, pipeline.marker, pipeline.command, OUTPUTS)
+    prepare_out_dir(out, pipeline.marker, pipeline.command)
+    with keeping_previous(out, OUTPUTS):  # a failed run leaves the previous run's results in place
+        return _run_pipeline(cfg, out, quick, quick_overrides, overrides, progress, pipeline)
+
+
+def _run_pipeline(cfg, out: Path, quick, quick_overrides, overrides, progress, pipeline) -> dict[str, Any]:
+    """Render (unless the data is there), train, evaluate into ``out``; write metrics.json and report.md."""
+    from cov2pose.engine.evaluation import evaluate
+
     timing: dict[str, float] = {}
 
     tic = time.perf_counter()
@@ -126,9 +134,10 @@ def run_demo(
         "overrides": quick_overrides + list(overrides),
     }
     metrics["timing_s"] = {k: round(v, 1) for k, v in timing.items()}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    report = _demo_report(cfg, metrics, quick_overrides if quick else None, timing, pipeline)
-    (out / "report.md").write_text(report)
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_text_atomic(
+        out / "report.md", _demo_report(cfg, metrics, quick_overrides if quick else None, timing, pipeline)
+    )
     return metrics
 
 

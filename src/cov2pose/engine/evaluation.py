@@ -152,11 +152,12 @@ def evaluate(
     if not data_root.is_dir():
         raise FileNotFoundError(f"--data {data_root}: no such directory")
     targets = open_checkpoints(checkpoint, data_root, split)
-    with writing_into(out_dir, "evaluate", OWNED, accept=EVALUATED_FOLDERS):
-        options = EvaluationOptions(data_root, out_dir / "vis", batch_size, num_vis, device, progress)
+    # written into a staging folder and swapped in at the end: a failed run leaves the last results in place
+    with writing_into(out_dir, "evaluate", OWNED, accept=EVALUATED_FOLDERS) as staging:
+        options = EvaluationOptions(data_root, staging / "vis", batch_size, num_vis, device, progress)
         options.vis_dir.mkdir(parents=True, exist_ok=True)
         results = {t.obj_id: _evaluate_object(t, options) for t in targets}
-        return _write_outputs(out_dir, targets, split, data_root, results)
+        return _write_outputs(staging, targets, split, data_root, results)
 
 
 def _write_outputs(out_dir: Path, targets, split: str, data_root: Path, results: dict) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from cov2pose._files import write_text_atomic
 from cov2pose.engine.config import Config
 
 MARKER = ".cov2pose-figure1"
@@ -56,7 +57,7 @@ def run_figure1(
     from cov2pose.models import create_backbone
 
     out = Path(out).resolve()
-    prepare_out_dir(out, MARKER, "cov2pose figure1", clear=("figure1.json", "figure1.md"))
+    prepare_out_dir(out, MARKER, "cov2pose figure1")  # figure1.json and .md: replaced atomically
     model = cfg.model
     backbone = create_backbone(model.backbone, pretrained=model.pretrained, weights=model.weights)
     transform = PoseTransform(model.input_size, mean=backbone.mean, std=backbone.std)
@@ -75,8 +76,8 @@ def run_figure1(
         results[name] = result
         plot_alignment(result, out / f"figure1_{name}.png", title=f"{name} background, {model.backbone}")
     summary = {"backbone": model.backbone, "input_size": list(model.input_size), "settings": results}
-    (out / "figure1.json").write_text(json.dumps(_finite(summary), indent=2) + "\n")
-    (out / "figure1.md").write_text(render_figure1(summary))
+    write_text_atomic(out / "figure1.json", json.dumps(_finite(summary), indent=2) + "\n")
+    write_text_atomic(out / "figure1.md", render_figure1(summary))
     return summary
 
 

@@ -157,10 +157,10 @@ def predict(
     for path in paths:
         _check_header(path, predictor.image_size)
     rows: list[dict[str, Any]] = []
-    with nullcontext() if vis_dir is None else writing_into(vis_dir, "predict", what="--vis"):
+    with nullcontext() if vis_dir is None else writing_into(vis_dir, "predict", what="--vis") as staging:
         batches = range(0, len(paths), batch_size)
         for start in tqdm(batches, desc="predict", unit="batch", disable=not progress):
-            rows += _predict_chunk(predictor, paths[start : start + batch_size], start, vis_dir)
+            rows += _predict_chunk(predictor, paths[start : start + batch_size], start, staging)
         write_results_csv(out_csv, rows)
     return rows
 

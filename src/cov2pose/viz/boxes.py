@@ -116,4 +116,7 @@ def save_pose_visualisation(
     out = draw_pose_boxes(image, K, corners, poses, thickness=thickness)
     if label:
         cv2.putText(out, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-    Image.fromarray(out).save(path)
+    from cov2pose._files import atomic_path
+
+    with atomic_path(path) as tmp:
+        Image.fromarray(out).save(tmp, format="PNG")

@@ -26,9 +26,11 @@ def save_figure(fig, path: str | Path, dpi: float | None = None) -> Path:
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
+    from cov2pose._files import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
     return path
 

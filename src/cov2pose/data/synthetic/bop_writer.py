@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from cov2pose._files import write_text_atomic
 from cov2pose.data.synthetic.objects import ObjectModel, models_info_entry
 
 
@@ -29,7 +30,7 @@ def dump_json(path: Path, data, one_line_entries: bool = True) -> None:
         text = "[\n" + ",\n".join(f"  {json.dumps(v)}" for v in data) + "\n]\n"
     else:
         text = json.dumps(data, indent=2) + "\n"
-    path.write_text(text)
+    write_text_atomic(path, text)
 
 
 def write_ply(path: Path, model: ObjectModel, texture_name: str | None = None) -> None:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import ndtri
 
-from cov2pose._files import check_output_dir, claim_output_dir
+from cov2pose._files import holds_output, marker_command, writing_into
 from cov2pose.data.synthetic.layout import place_occluders, place_targets
 from cov2pose.data.synthetic.objects import (
     DEFAULT_OBJECTS,
@@ -310,14 +310,20 @@ def _written_by_generator(folder: Path) -> bool:
     return isinstance(info, dict) and info.get("generator") == GENERATOR
 
 
-def prepare_output_dir(out_dir: Path, overwrite: bool) -> None:
-    """Refuse a non-empty folder unless it holds a dataset this generator wrote and ``overwrite`` is set;
-    then remove only what this generator writes. Any other folder (a real BOP dataset) is never touched."""
-    options = {"legacy": _written_by_generator, "what": "output folder"}
-    check_output_dir(
-        out_dir, "synth", overwrite_option=None if overwrite else "--overwrite (overwrite=True)", **options
-    )
-    claim_output_dir(out_dir, "synth", (*OWNED_ENTRIES, ".*.partial"), **options)
+def writing_dataset(out_dir: Path, overwrite: bool):
+    """:func:`~cov2pose._files.writing_into` ``out_dir`` for synth: refuse a non-empty folder unless it holds
+    a dataset this generator wrote and ``overwrite`` is set. The new dataset is written into a staging
+    folder and replaces only the files synth wrote last time; any other folder (a real BOP dataset) and
+    any other file is never touched."""
+    option = None if overwrite else "--overwrite (overwrite=True)"
+    complete = (out_dir / "dataset_info.json").is_file()
+    if option and marker_command(out_dir) == "synth" and holds_output(out_dir) and not complete:
+        raise FileExistsError(
+            f"output folder {out_dir}: holds an incomplete dataset (no dataset_info.json: an interrupted "
+            f"`cov2pose synth`); pass {option} to replace it (nothing was changed)"
+        )
+    options = {"legacy": _written_by_generator, "what": "output folder", "overwrite_option": option}
+    return writing_into(out_dir, "synth", (*OWNED_ENTRIES, ".*.partial"), **options)
 
 
 def generate_dataset(
@@ -344,10 +350,10 @@ def generate_dataset(
     workers = check_count("workers", workers, 1)
     models = resolve_objects(spec.objects, spec.meshes, spec.mesh_units, spec.symmetries)
     out_dir = Path(out_dir)
-    prepare_output_dir(out_dir, overwrite)
-    _write_models_and_camera(out_dir, models, spec)
-    targets = _render_scenes(out_dir, models, spec, workers, progress)
-    _write_summary(out_dir, models, spec, targets)
+    with writing_dataset(out_dir, overwrite) as staging:
+        _write_models_and_camera(staging, models, spec)
+        targets = _render_scenes(staging, models, spec, workers, progress)
+        _write_summary(staging, models, spec, targets)
     return out_dir
 
 
