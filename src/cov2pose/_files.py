@@ -221,7 +221,8 @@ def _swap_in(path: Path, staging: Path, command: str, owned: Sequence[str], acce
             if _exists(path / rel):  # not when a folder above it went already
                 _move(path / rel, backup / rel)
                 backed.append(rel)
-        for rel in new:
+        # in the order they were written: a file written last to mark a complete output comes in last
+        for rel in sorted(new, key=lambda rel: (staging / rel).lstat().st_mtime_ns):
             _move(staging / rel, path / rel)
             moved.append(rel)
         for folder in staging.rglob("*"):  # empty folders the command made (evaluate's vis/ without pictures)
@@ -307,10 +308,10 @@ def check_output_file(
     Nothing is written.
     """
     path = Path(path)
-    resolved = path.resolve()
+    resolved = _real(path)
     suffixes = {s.lower() for s in input_suffixes}
     for item in inputs:
-        item = Path(item).resolve()
+        item = _real(Path(item))
         if resolved == item or (
             item.is_dir() and resolved.parent == item and path.suffix.lower() in suffixes
         ):
@@ -330,3 +331,8 @@ def check_output_file(
 
 def _exists(path: Path) -> bool:
     return path.exists() or path.is_symlink()
+
+
+def _real(path: Path) -> Path:
+    """``path`` with its links resolved as far as they lead (a link loop stays a name, never raises)."""
+    return Path(os.path.realpath(path))

@@ -12,7 +12,9 @@ The sample dict every dataset returns::
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+import stat
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -23,24 +25,77 @@ class ImageReadError(OSError):
     """An image file exists (or should) but cannot be decoded."""
 
 
-def _read(path: str | os.PathLike, read: Callable, kind: str, action: str):
-    """``read(PIL image)`` of the file at ``path``; a missing or undecodable file raises naming it."""
-    from PIL import Image, UnidentifiedImageError
+class ImageModeError(ImageReadError, ValueError):
+    """An image that decodes but is not an opaque colour image (grey, 16-bit, transparent)."""
 
+
+# Modes Pillow converts to RGB without inventing anything: palette, bilevel, other colour spaces, padding.
+_COLOUR_MODES = ("RGB", "RGBA", "RGBX", "RGBa", "P", "PA", "1", "CMYK", "YCbCr", "LAB", "HSV")
+
+
+def check_colour_mode(path: str | os.PathLike, mode: str, bands: int) -> None:
+    """ImageModeError unless ``mode`` is a colour mode: a grey or 16-bit image is refused by name, not
+    guessed at (a 16-bit grey PNG read as 8 bits is all white; the network saw colour images)."""
+    if mode not in _COLOUR_MODES:
+        raise ImageModeError(
+            f"{path}: image has {bands} channel(s) (mode {mode}); the model expects 8-bit 3-channel RGB "
+            "images: convert it to RGB first"
+        )
+
+
+def _regular_file(path: str | os.PathLike, kind: str) -> None:
+    """A missing file or one that is not a regular file (a FIFO would block the reader) raises naming it."""
     try:
-        with Image.open(path) as im:
-            return read(im)
+        mode = os.stat(path).st_mode
     except FileNotFoundError:
         raise FileNotFoundError(f"{path}: {kind} file not found") from None
+    except OSError as exc:  # a symlink loop, no permission
+        raise ImageReadError(f"{path}: cannot open the {kind} file ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        raise ImageReadError(f"{path}: not a regular file (a folder, FIFO or device); expected a {kind} file")
+
+
+def _read(path: str | os.PathLike, read: Callable, kind: str, action: str):
+    """``read(PIL image)`` of the file at ``path``; a missing, undecodable or huge file raises naming it."""
+    from PIL import Image, UnidentifiedImageError
+
+    _regular_file(path, kind)
+    try:
+        with warnings.catch_warnings():  # a header claiming a huge size: refused, not decoded for minutes
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                return read(im)
+    except ImageReadError:
+        raise
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: {kind} file not found") from None
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as exc:
+        raise ImageReadError(f"{path}: cannot {action}: {exc}") from None
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
         raise ImageReadError(f"{path}: cannot {action} ({exc}); expected a readable png or jpg") from exc
 
 
+def _opaque_rgb(im, path) -> np.ndarray:
+    """(H, W, 3) uint8 of a colour image; transparency is refused (what lies under it is not known, and
+    compositing over any colour would show the network a background it never saw)."""
+    check_colour_mode(path, im.mode, len(im.getbands()))
+    if im.mode == "P" and "transparency" in im.info or im.mode in ("PA", "RGBa"):
+        im = im.convert("RGBA")
+    if im.mode != "RGBA":
+        return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
+    rgba = np.asarray(im, dtype=np.uint8)
+    if (rgba[..., 3] != 255).any():
+        raise ImageModeError(
+            f"{path}: image has 4 channel(s) (mode RGBA) with transparent pixels; the model expects opaque "
+            "RGB images: composite it over its real background first"
+        )
+    return rgba[..., :3].copy()
+
+
 def read_rgb(path: str | os.PathLike) -> np.ndarray:
-    """Decode a png/jpg file into a uint8 (H, W, 3) array (grey images are replicated to 3 channels)."""
-    return _read(
-        path, lambda im: np.asarray(im.convert("RGB"), dtype=np.uint8).copy(), "image", "decode the image"
-    )
+    """Decode a png/jpg colour image into a uint8 (H, W, 3) array: the one image reader of train, evaluate
+    and predict. Grey, 16-bit and transparent images raise :class:`ImageModeError` naming the file."""
+    return _read(path, lambda im: _opaque_rgb(im, path), "image", "decode the image")
 
 
 def read_mask(path: str | os.PathLike) -> np.ndarray:
@@ -50,24 +105,45 @@ def read_mask(path: str | os.PathLike) -> np.ndarray:
     )
 
 
+def read_image_header(path: str | os.PathLike) -> tuple[str, int, tuple[int, int]]:
+    """(mode, bands, (H, W)) of an image from its header (no decoding); ImageReadError naming the file."""
+    return _read(
+        path,
+        lambda im: (im.mode, len(im.getbands()), (int(im.height), int(im.width))),
+        "image",
+        "read the image header",
+    )
+
+
 def read_image_size(path: str | os.PathLike) -> tuple[int, int]:
     """(H, W) of an image from its header (no decoding); ImageReadError naming the file if unreadable."""
-    return _read(path, lambda im: (int(im.height), int(im.width)), "image", "read the image header")
+    return read_image_header(path)[2]
 
 
 class ImageSizeError(ValueError):
     """An image of a dataset has another size than the dataset's images (its first one)."""
 
 
+def check_image_size(
+    path: str | os.PathLike, size: Sequence[int], expected: Sequence[int], first: str | None = None
+) -> None:
+    """ImageSizeError naming ``path`` unless its (H, W) ``size`` is the dataset's ``expected`` one (that of
+    its ``first`` image): one dataset is one camera, whose K and image size a trained network depends on."""
+    if tuple(size) != tuple(expected):
+        (h, w), (h0, w0) = size, expected
+        where = f" (its first, {first})" if first else ""
+        raise ImageSizeError(
+            f"{path}: image is {w}x{h} (WxH) but this dataset's images are {w0}x{h0}{where}; expected one "
+            "image size per dataset"
+        )
+
+
 def image_header_ok(path: str | os.PathLike) -> bool:
     """Cheap validity check (header only, no decoding) used when a dataset is built with skip_bad."""
-    from PIL import Image
-
     try:
-        with Image.open(path) as im:
-            im.verify()
+        _read(path, lambda im: im.verify(), "image", "verify the image")
         return True
-    except Exception:
+    except (OSError, ValueError):
         return False
 
 
@@ -109,13 +185,7 @@ class PoseSampleDataset(Dataset):
 
     def _check_image_size(self, image: np.ndarray, path: str | os.PathLike) -> None:
         """ImageSizeError naming ``path`` unless ``image`` (H, W, ...) has the dataset's image_size."""
-        size = tuple(image.shape[:2])
-        if size != self.image_size:
-            (h, w), (h0, w0) = size, self.image_size
-            raise ImageSizeError(
-                f"{path}: image is {w}x{h} (WxH) but this dataset's images are {w0}x{h0} "
-                f"(its first, {self._record_path(self._records[0])}); expected one image size per dataset"
-            )
+        check_image_size(path, image.shape[:2], self.image_size, self._record_path(self._records[0]))
 
     def _record_path(self, record) -> str:
         return str(record.image_path)

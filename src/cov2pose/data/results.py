@@ -31,6 +31,20 @@ def _number(x: float) -> str:
     return repr(float(x))
 
 
+def row_problem(ids: list[int], score: float, R: np.ndarray, t: np.ndarray, time: float) -> str | None:
+    """What makes a results row unusable, or None: the one rule of the writer and the reader."""
+    from cov2pose.data.checks import rotation_problem
+
+    if R.size != 9 or t.size != 3:
+        return f"R has {R.size} values and t {t.size}; expected 9 (3x3) and 3"
+    if not (np.isfinite(t).all() and math.isfinite(score) and math.isfinite(time)):
+        return "t, score and time must be finite"
+    if min(ids) < 0:
+        return f"ids {ids} must be non-negative"
+    problem = rotation_problem(R.reshape(3, 3))
+    return None if problem is None else f"R: {problem}"
+
+
 def _format_row(row: Mapping, index: int) -> str:
     try:
         ids = [int(row[k]) for k in ("scene_id", "im_id", "obj_id")]
@@ -42,14 +56,9 @@ def _format_row(row: Mapping, index: int) -> str:
         ) from None
     score = float(row.get("score", 1.0))
     time = float(row.get("time", -1.0))
-    if R.size != 9 or t.size != 3:
-        raise ValueError(f"rows[{index}]: R has {R.size} values and t {t.size}; expected 9 (3x3) and 3")
-    if not (
-        np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and math.isfinite(score) and math.isfinite(time)
-    ):
-        raise ValueError(f"rows[{index}]: R, t, score and time must be finite")
-    if min(ids) < 0:
-        raise ValueError(f"rows[{index}]: ids {ids} must be non-negative")
+    problem = row_problem(ids, score, R, t, time)
+    if problem is not None:
+        raise ValueError(f"rows[{index}]: {problem}")
     return ",".join(
         [
             *map(str, ids),
@@ -73,38 +82,51 @@ def write_results_csv(path: str | os.PathLike, rows: Iterable[Mapping]) -> Path:
 
 
 def read_results_csv(path: str | os.PathLike) -> list[dict]:
-    """Read a BOP19 results file into dicts with int ids, float score/time, R (3, 3) and t (3,) float64."""
+    """Read a BOP19 results file into dicts with int ids, float score/time, R (3, 3) and t (3,) float64.
+
+    Every row is checked as :func:`write_results_csv` checks it (:func:`row_problem`); a bad one raises
+    naming the file and line."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: file not found; expected a BOP19 results CSV ({HEADER})")
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); expected a CSV"
+        ) from None
     rows = []
-    with open(path, encoding="utf-8") as f:
-        for line_no, line in enumerate(f, start=1):
-            line = line.strip()
-            if not line or (line_no == 1 and line == HEADER):
-                continue
-            fields = line.split(",")
-            try:
-                if len(fields) != 7:
-                    raise ValueError(f"{len(fields)} comma-separated fields")
-                R = np.array(fields[4].split(), dtype=np.float64)
-                t = np.array(fields[5].split(), dtype=np.float64)
-                if R.size != 9 or t.size != 3:
-                    raise ValueError(f"R has {R.size} values and t {t.size}")
-                rows.append(
-                    {
-                        "scene_id": int(fields[0]),
-                        "im_id": int(fields[1]),
-                        "obj_id": int(fields[2]),
-                        "score": float(fields[3]),
-                        "R": R.reshape(3, 3),
-                        "t": t,
-                        "time": float(fields[6]),
-                    }
-                )
-            except ValueError as exc:
-                raise ValueError(
-                    f"{path}:{line_no}: {exc}; expected 7 fields {HEADER} with 9 space-separated numbers "
-                    "in R and 3 in t"
-                ) from None
+    for line_no, line in enumerate(lines, start=1):
+        line = line.strip()
+        if line and not (line_no == 1 and line == HEADER):
+            rows.append(_parse_row(line, path, line_no))
     return rows
+
+
+def _parse_row(line: str, path: Path, line_no: int) -> dict:
+    fields = line.split(",")
+    try:
+        if len(fields) != 7:
+            raise ValueError(f"{len(fields)} comma-separated fields")
+        ids = [int(f) for f in fields[:3]]
+        R = np.array(fields[4].split(), dtype=np.float64)
+        t = np.array(fields[5].split(), dtype=np.float64)
+        score, time = float(fields[3]), float(fields[6])
+    except ValueError as exc:
+        raise ValueError(
+            f"{path}:{line_no}: {exc}; expected 7 fields {HEADER} with 9 space-separated numbers "
+            "in R and 3 in t"
+        ) from None
+    problem = row_problem(ids, score, R, t, time)
+    if problem is not None:
+        raise ValueError(f"{path}:{line_no}: {problem}")
+    scene_id, im_id, obj_id = ids
+    return {
+        "scene_id": scene_id,
+        "im_id": im_id,
+        "obj_id": obj_id,
+        "score": score,
+        "R": R.reshape(3, 3),
+        "t": t,
+        "time": time,
+    }

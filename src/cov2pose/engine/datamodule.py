@@ -250,7 +250,7 @@ class PoseDataModule(pl.LightningDataModule):
         transform = self.eval_base.transform
 
         def compute(paths):
-            images = ImageListDataset(paths, transform)
+            images = ImageListDataset(paths, transform, image_size=self.train_base.image_size)
             if not self.progress:  # no bar: say what the next minutes are spent on, and how long it took
                 print(f"caching backbone features of {len(paths)} images ...", file=sys.stderr, flush=True)
             tic = time.perf_counter()

@@ -4,10 +4,12 @@ The cache holds one row per image of a list (for BOP: every image of the trainin
 all objects share it; the ablation and benchmark runners share it across variants and seeds too). Its file
 name is a digest of what makes the features, so a stale cache cannot be read:
 
-- the images: resolved path, size and modification time of every file (editing an image changes the key);
+- the images: resolved path and a digest of the bytes of every file (editing an image changes the key, even
+  when its size and modification time are kept, as ``cp -p`` and ``tar -x`` do);
 - the frozen network: a digest of its weights and buffers, the input size and the input normalisation.
 
 Rows are float16 (the features of a frozen prefix keep about 3 significant digits; this halves memory).
+A cache file that cannot be read (truncated, corrupt) or does not fit its images is computed again.
 """
 
 from __future__ import annotations
@@ -27,13 +29,14 @@ from cov2pose._files import atomic_path
 CACHE_DTYPE = torch.float16
 
 
-def file_fingerprints(paths: Iterable[str | os.PathLike]) -> list[tuple[str, int, int]]:
-    """(resolved path, size in bytes, mtime in ns) of each file."""
+def file_fingerprints(paths: Iterable[str | os.PathLike]) -> list[tuple[str, str]]:
+    """(resolved path, SHA-256 of the content) of each file: the content, not its size and mtime, which
+    ``cp -p`` and ``tar -x`` keep for an edited file."""
     prints = []
     for path in paths:
         resolved = Path(path).resolve()
-        stat = resolved.stat()
-        prints.append((str(resolved), stat.st_size, stat.st_mtime_ns))
+        with open(resolved, "rb") as f:
+            prints.append((str(resolved), hashlib.file_digest(f, "sha256").hexdigest()))
     return prints
 
 
@@ -49,19 +52,31 @@ def weights_digest(modules: Iterable[nn.Module]) -> str:
 
 
 class ImageListDataset(Dataset):
-    """The network input of each image of a list: ``{"image": (3, H, W)}`` through ``transform``."""
+    """The network input of each image of a list: ``{"image": (3, H, W)}`` through ``transform``.
 
-    def __init__(self, paths: Sequence[str | os.PathLike], transform: Callable[[dict], dict]):
-        self.paths, self.transform = list(paths), transform
+    ``image_size``: the (H, W) every image must have (the dataset's one camera), checked as the dataset
+    checks it (:func:`~cov2pose.data.base.check_image_size`); None: not checked.
+    """
+
+    def __init__(
+        self,
+        paths: Sequence[str | os.PathLike],
+        transform: Callable[[dict], dict],
+        image_size: tuple[int, int] | None = None,
+    ):
+        self.paths, self.transform, self.image_size = list(paths), transform, image_size
 
     def __len__(self) -> int:
         return len(self.paths)
 
     def __getitem__(self, index: int) -> dict:
-        from cov2pose.data.base import read_rgb
+        from cov2pose.data.base import check_image_size, read_rgb
 
         path = self.paths[index]
-        return self.transform({"image": read_rgb(path), "image_path": str(path)})
+        image = read_rgb(path)
+        if self.image_size is not None:
+            check_image_size(path, image.shape[:2], self.image_size)
+        return self.transform({"image": image, "image_path": str(path)})
 
 
 class FeatureCache:
@@ -87,16 +102,30 @@ class FeatureCache:
         compute: Callable[[Sequence[str | os.PathLike]], Tensor],
     ) -> tuple[Tensor, dict[str, int]]:
         """(features (M, C, h, w) float16, row of each resolved path); computed by ``compute`` if missing."""
-        from safetensors.torch import load_file, save_file
+        from safetensors.torch import save_file
 
         paths = sorted({str(Path(p).resolve()) for p in paths})
         file = self.path(paths)
-        if not file.is_file():
+        features = _load_rows(file, len(paths)) if file.is_file() else None
+        if features is None:  # not there, or unreadable: (re)computed, and replaces a bad file atomically
             features = compute(paths).to(CACHE_DTYPE).contiguous()
             if len(features) != len(paths):
                 raise RuntimeError(f"feature cache: {len(features)} rows computed for {len(paths)} images")
-            file.parent.mkdir(parents=True, exist_ok=True)
             with atomic_path(file) as tmp:
                 save_file({"features": features}, str(tmp), metadata={"images": json.dumps(paths)})
-        features = load_file(str(file))["features"]
         return features, {path: row for row, path in enumerate(paths)}
+
+
+def _load_rows(file: Path, count: int) -> Tensor | None:
+    """The features stored in ``file`` if it reads back with ``count`` rows, else None (a truncated or
+    corrupt file, a cut copy): a cache entry is only ever a copy of what can be computed again."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    try:
+        features = load_file(str(file)).get("features")
+    except (SafetensorError, OSError, ValueError, RuntimeError):
+        return None
+    if features is None or features.dtype != CACHE_DTYPE or len(features) != count:
+        return None
+    return features

@@ -16,32 +16,22 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 def read_image_checked(path: str | Path, expected_size: Sequence[int] | None = None) -> np.ndarray:
-    """An RGB uint8 (H, W, 3) image; another channel count or size than ``expected_size`` (H, W) raises."""
-    from PIL import Image, UnidentifiedImageError
+    """An RGB uint8 (H, W, 3) image (:func:`cov2pose.data.base.read_rgb`, the one image reader); another
+    size than ``expected_size`` (H, W) raises."""
+    from cov2pose.data.base import read_rgb
 
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: image not found")
-    try:
-        with Image.open(path) as im:
-            mode, size = im.mode, (im.height, im.width)
-            if mode != "RGB":
-                bands = len(im.getbands())
-                raise ValueError(
-                    f"{path}: image has {bands} channel(s) (mode {mode}); the model expects 3-channel "
-                    "RGB images"
-                )
-            image = np.asarray(im, dtype=np.uint8).copy()
-    except (UnidentifiedImageError, OSError) as exc:
-        raise ValueError(f"{path}: cannot decode the image ({exc})") from exc
+    image = read_rgb(path)
+    _check_size(path, image.shape[:2], expected_size)
+    return image
+
+
+def _check_size(path, size, expected_size) -> None:
     if expected_size is not None and tuple(size) != tuple(int(s) for s in expected_size):
         raise ValueError(
             f"{path}: image is {size[1]}x{size[0]} (WxH) but the checkpoint was trained on "
             f"{expected_size[1]}x{expected_size[0]} images from a camera with the K stored in it; "
-            "translations "
-            "would be wrong. Resize/crop consistently with the training camera first."
+            "translations would be wrong. Resize/crop consistently with the training camera first."
         )
-    return image
 
 
 def collect_images(inputs: Iterable[str | Path]) -> list[Path]:
@@ -56,6 +46,8 @@ def collect_images(inputs: Iterable[str | Path]) -> list[Path]:
             paths.extend(found)
         elif item.is_file():
             paths.append(item)
+        elif item.is_symlink():  # is_dir and is_file say False for a link loop or a dangling link
+            raise FileNotFoundError(f"{item}: a symbolic link that leads to no file (a loop, or dangling)")
         else:
             raise FileNotFoundError(f"{item}: no such image file or directory")
     if not paths:
@@ -118,10 +110,21 @@ class PosePredictor:
         return box_corners_from_models_info(box) if box else None
 
 
-def _image_id(path: Path, index: int) -> int:
-    """The number in a BOP-style file name (``000123.png`` -> 123), else the running index."""
-    match = re.fullmatch(r"0*(\d+)", path.stem)
-    return int(match.group(1)) if match else index
+def image_ids(paths: Sequence[Path]) -> list[int]:
+    """The results' im_id of each image: the number of a BOP-style file name (``000123.png`` -> 123); the
+    other names get the numbers after the largest of those, in order, so no two images share an id.
+    Two BOP-style names of one number (``a/000001.png``, ``b/000001.png``) raise naming both files."""
+    numbered = [re.fullmatch(r"0*(\d+)", path.stem) for path in paths]
+    ids = [int(m.group(1)) if m else None for m in numbered]
+    first: dict[int, Path] = {}
+    for path, im_id in zip(paths, ids, strict=True):
+        if im_id is not None and first.setdefault(im_id, path) != path:
+            raise ValueError(
+                f"{first[im_id]} and {path}: both would be im_id {im_id} in the results (scene 0); "
+                "predict them separately, or rename one"
+            )
+    following = iter(range(max(first, default=-1) + 1, 2**63))
+    return [im_id if im_id is not None else next(following) for im_id in ids]
 
 
 def predict(
@@ -134,7 +137,7 @@ def predict(
     progress: bool = True,
     overwrite: bool = False,
 ) -> list[dict[str, Any]]:
-    """Predict every image's pose; write a BOP19 results CSV (scene_id 0, im_id from the file name).
+    """Predict every image's pose; write a BOP19 results CSV (scene_id 0, im_id: :func:`image_ids`).
 
     ``out_csv`` must not be an input; an existing one is replaced only with ``overwrite``. ``vis_dir`` must
     be new, empty or an earlier ``predict`` picture folder. A pose whose rotation is the fallback of a
@@ -147,9 +150,13 @@ def predict(
     from cov2pose.data.results import write_results_csv
 
     check_int("--batch-size", batch_size, 1)
+    from cov2pose.engine.checkpoint import resolve_checkpoint
+
     inputs = list(inputs)
     paths = collect_images(inputs)
-    check_output_file(out_csv, [*inputs, *paths], overwrite=overwrite, input_suffixes=IMAGE_SUFFIXES)
+    ids = image_ids(paths)
+    given = [*inputs, *paths, resolve_checkpoint(checkpoint)]  # an input is never an output
+    check_output_file(out_csv, given, overwrite=overwrite, input_suffixes=IMAGE_SUFFIXES)
     if vis_dir is not None:
         check_output_dir(vis_dir, "predict", what="--vis")
     predictor = PosePredictor(checkpoint, device=device)
@@ -160,13 +167,16 @@ def predict(
     with nullcontext() if vis_dir is None else writing_into(vis_dir, "predict", what="--vis") as staging:
         batches = range(0, len(paths), batch_size)
         for start in tqdm(batches, desc="predict", unit="batch", disable=not progress):
-            rows += _predict_chunk(predictor, paths[start : start + batch_size], start, staging)
+            chunk = slice(start, start + batch_size)
+            rows += _predict_chunk(predictor, paths[chunk], ids[chunk], staging)
         write_results_csv(out_csv, rows)
     return rows
 
 
-def _predict_chunk(predictor: PosePredictor, chunk: list[Path], start: int, vis_dir) -> list[dict[str, Any]]:
-    """The results rows of a batch of images (``start``: the index of its first), and their pictures."""
+def _predict_chunk(
+    predictor: PosePredictor, chunk: list[Path], ids: list[int], vis_dir
+) -> list[dict[str, Any]]:
+    """The results rows of a batch of images (``ids``: their im_id), and their pictures."""
     images = [read_image_checked(p, predictor.image_size) for p in chunk]
     tic = time.perf_counter()
     R, t, valid = predictor.predict_poses(torch.stack([predictor.to_input(im) for im in images]))
@@ -174,7 +184,7 @@ def _predict_chunk(predictor: PosePredictor, chunk: list[Path], start: int, vis_
     rows = [
         {
             "scene_id": 0,
-            "im_id": _image_id(path, start + i),
+            "im_id": ids[i],
             "obj_id": predictor.obj_id,
             "score": float(valid[i]),  # 0: a fallback rotation, not an estimate
             "R": R[i],
@@ -198,20 +208,9 @@ def _predict_chunk(predictor: PosePredictor, chunk: list[Path], start: int, vis_
 
 
 def _check_header(path: Path, expected_size) -> None:
-    from PIL import Image, UnidentifiedImageError
+    """The checks of :func:`read_image_checked` that need only the file's header."""
+    from cov2pose.data.base import check_colour_mode, read_image_header
 
-    try:
-        with Image.open(path) as im:
-            mode, size = im.mode, (im.height, im.width)
-            bands = len(im.getbands())
-    except (UnidentifiedImageError, OSError) as exc:
-        raise ValueError(f"{path}: cannot read the image ({exc})") from exc
-    if mode != "RGB":
-        raise ValueError(
-            f"{path}: image has {bands} channel(s) (mode {mode}); the model expects 3-channel RGB images"
-        )
-    if expected_size is not None and tuple(size) != tuple(int(s) for s in expected_size):
-        raise ValueError(
-            f"{path}: image is {size[1]}x{size[0]} (WxH) but the checkpoint was trained on "
-            f"{expected_size[1]}x{expected_size[0]} images; translations would be wrong"
-        )
+    mode, bands, size = read_image_header(path)
+    check_colour_mode(path, mode, bands)
+    _check_size(path, size, expected_size)
