@@ -89,9 +89,23 @@ def _integer(entry, key: str, path: Path, where: str, minimum: int = 0) -> int:
 # ---------------------------------------------------------------- models
 
 
+def check_complete(root: str | os.PathLike) -> None:
+    """A dataset that ``cov2pose synth`` wrote is complete once it holds ``dataset_info.json`` (written
+    last); without it the dataset is refused by name. Other datasets (real BOP ones) are not asked."""
+    from cov2pose._files import marker_command
+
+    root = Path(root)
+    if marker_command(root) == "synth" and not (root / "dataset_info.json").is_file():
+        raise BOPFormatError(
+            f"{root}: an incomplete dataset of `cov2pose synth` (no dataset_info.json, which it writes last: "
+            "the run was interrupted); run synth again with --overwrite"
+        )
+
+
 def find_models_dir(root: str | os.PathLike, prefer_eval: bool = False) -> Path:
     """``ROOT/models`` or ``ROOT/models_eval`` (the latter first when ``prefer_eval``), whichever exists."""
     root = Path(root)
+    check_complete(root)
     names = ("models_eval", "models") if prefer_eval else ("models", "models_eval")
     for name in names:
         if (root / name).is_dir():

@@ -110,6 +110,13 @@ def _check_fits(target: CheckpointOnData, data_root: Path) -> None:
     meta = target.meta
     check_same_object(data_root, target.obj_id, (meta.get("model_info") or {}).get("diameter"), target.path)
     check_intrinsics(info["K"], f"{info['image_path']} (scene_camera.json of {data_root})")
+    trained_K = np.asarray(meta["K"], dtype=np.float64).reshape(3, 3) if meta.get("K") else None
+    if trained_K is not None and not np.allclose(info["K"], trained_K, rtol=1e-5, atol=1e-3):
+        raise ValueError(
+            f"{info['image_path']}: the camera K of {data_root} ({np.round(info['K'], 3).tolist()}) is not "
+            f"the one {target.path} was trained with ({np.round(trained_K, 3).tolist()}); translations "
+            "would be wrong"
+        )
     if meta.get("image_size") and list(info["orig_size"]) != list(meta["image_size"]):
         raise ValueError(
             f"{info['image_path']}: images are {info['orig_size'][1]}x{info['orig_size'][0]} (WxH) but "

@@ -349,12 +349,32 @@ def generate_dataset(
         raise TypeError(f"generate_dataset: give a SynthSpec or its fields, not both ({sorted(spec_fields)})")
     workers = check_count("workers", workers, 1)
     models = resolve_objects(spec.objects, spec.meshes, spec.mesh_units, spec.symmetries)
+    check_in_view(models, spec)
     out_dir = Path(out_dir)
     with writing_dataset(out_dir, overwrite) as staging:
         _write_models_and_camera(staging, models, spec)
         targets = _render_scenes(staging, models, spec, workers, progress)
         _write_summary(staging, models, spec, targets)
     return out_dir
+
+
+def check_in_view(models: list[ObjectModel], spec: SynthSpec) -> None:
+    """Refuse an object the camera cannot show: at the distance that gives it the scene's apparent size it
+    would lie beyond the far plane (a mesh in mm read as m: a building) or before the near plane."""
+    from cov2pose.data.synthetic.layout import _depth_for_radius
+
+    f = float(min(spec.K[0, 0], spec.K[1, 1]))
+    smallest, largest = (a * min(spec.width, spec.height) / 2.0 for a in spec.scene.apparent_size)
+    for model in models:
+        far = _depth_for_radius(f, model.radius, smallest) + model.radius
+        near = _depth_for_radius(f, model.radius, largest) - model.radius
+        if far > FAR_MM or near < NEAR_MM:
+            plane = f"far plane ({FAR_MM:g} mm)" if far > FAR_MM else f"near plane ({NEAR_MM:g} mm)"
+            raise ValueError(
+                f"object {model.name!r} ({model.source}): bounding radius {model.radius:.4g} mm puts it "
+                f"{far if far > FAR_MM else near:.4g} mm from the camera, beyond the renderer's {plane}; "
+                "every image would miss it. Check the units and scale of the mesh"
+            )
 
 
 def _write_models_and_camera(out_dir: Path, models: list[ObjectModel], spec: SynthSpec) -> None:
