@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import ndtri
 
-from cov2pose._files import holds_output, marker_command, writing_into
+from cov2pose._files import check_output_dir, holds_output, marker_command, writing_into
 from cov2pose.data.synthetic.layout import place_occluders, place_targets
 from cov2pose.data.synthetic.objects import (
     DEFAULT_OBJECTS,
@@ -315,6 +315,12 @@ def writing_dataset(out_dir: Path, overwrite: bool):
     a dataset this generator wrote and ``overwrite`` is set. The new dataset is written into a staging
     folder and replaces only the files synth wrote last time; any other folder (a real BOP dataset) and
     any other file is never touched."""
+    options = _check_dataset_dir(out_dir, overwrite)
+    return writing_into(out_dir, "synth", (*OWNED_ENTRIES, ".*.partial"), **options)
+
+
+def _check_dataset_dir(out_dir: Path, overwrite: bool) -> dict:
+    """Raise unless synth may write into ``out_dir`` (nothing is written); the options of that check."""
     option = None if overwrite else "--overwrite (overwrite=True)"
     complete = (out_dir / "dataset_info.json").is_file()
     if option and marker_command(out_dir) == "synth" and holds_output(out_dir) and not complete:
@@ -323,7 +329,8 @@ def writing_dataset(out_dir: Path, overwrite: bool):
             f"`cov2pose synth`); pass {option} to replace it (nothing was changed)"
         )
     options = {"legacy": _written_by_generator, "what": "output folder", "overwrite_option": option}
-    return writing_into(out_dir, "synth", (*OWNED_ENTRIES, ".*.partial"), **options)
+    check_output_dir(out_dir, "synth", **options)
+    return options
 
 
 def generate_dataset(
@@ -348,9 +355,10 @@ def generate_dataset(
     elif spec_fields:
         raise TypeError(f"generate_dataset: give a SynthSpec or its fields, not both ({sorted(spec_fields)})")
     workers = check_count("workers", workers, 1)
+    out_dir = Path(out_dir)
+    _check_dataset_dir(out_dir, overwrite)  # before the meshes are read: a refusal comes at once
     models = resolve_objects(spec.objects, spec.meshes, spec.mesh_units, spec.symmetries)
     check_in_view(models, spec)
-    out_dir = Path(out_dir)
     with writing_dataset(out_dir, overwrite) as staging:
         _write_models_and_camera(staging, models, spec)
         targets = _render_scenes(staging, models, spec, workers, progress)
