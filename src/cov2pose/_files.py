@@ -1,14 +1,12 @@
-"""Writing files without losing any: atomic writes, and the one rule for every command that writes.
+"""Writing files without losing any: the atomic writer and the one write rule (docs/FILES.md).
 
 Atomic writes: write a temporary sibling, then rename it; ``os.replace`` within one folder is atomic, so an
 interrupted or failed write leaves the previous file intact.
 
-The write rule (README, "Using it"): nothing a command did not write is deleted or overwritten. A command
-writes into a new or empty folder, or into a folder that carries its own marker (``.cov2pose.json`` naming the
-command that wrote it), and there replaces only the entries it owns. A non-empty folder without such a
-marker is refused before anything is written, with a one-line error saying that nothing was changed. A
-single output file (``predict --out results.csv``) must not be one of the command's inputs, and an existing
-one is replaced only when the user asked for it (``--overwrite``).
+The rule, enforced here: :func:`check_output_dir` refuses a non-empty folder without the command's marker
+(``.cov2pose.json``) before anything is written; :func:`writing_into` stages a run's output and swaps it in
+over the files the marker's manifest says the command wrote last time, only when the run succeeds;
+:func:`check_output_file` refuses an output file that is an input.
 """
 
 from __future__ import annotations

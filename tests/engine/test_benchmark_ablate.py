@@ -42,7 +42,8 @@ def test_benchmark_runs_end_to_end_and_reports_each_object(tmp_path):
     assert {"train obj 1", "train obj 2", "train obj 3", "evaluate"} <= set(metrics["timing_s"])
     report = (out / "report.md").read_text()
     assert "cov2pose benchmark" in report and "train obj 3" in report
-    assert (out / ".cov2pose-benchmark").is_file()
+    assert json.loads((out / ".cov2pose.json").read_text())["command"] == "benchmark"
+    assert not (out / ".cov2pose-benchmark").exists()  # the one marker; the old one is only recognised
 
 
 def _run(metric_value, rot=10.0):

@@ -158,11 +158,11 @@ def test_defect19_7_the_feature_cache_keys_on_content(tmp_path):
 
 
 def test_defect19_8_grey_16_bit_and_transparent_images_are_refused_by_name(tmp_path):
-    from cov2pose.data.base import ImageModeError, read_rgb
+    from cov2pose.data.base import read_rgb
 
     grey16 = tmp_path / "grey16.png"
     Image.fromarray(np.full((6, 8), 1000, np.uint16)).save(grey16)  # would read as all white
-    with pytest.raises(ImageModeError, match=r"grey16.png: image has 1 channel\(s\) \(mode I"):
+    with pytest.raises(OSError, match=r"grey16.png: image has 1 channel\(s\) \(mode I"):
         read_rgb(grey16)
     rgb = np.random.default_rng(0).integers(0, 256, (6, 8, 3), dtype=np.uint8)
     rgba = np.concatenate([rgb, np.full((6, 8, 1), 255, np.uint8)], axis=2)
@@ -170,7 +170,7 @@ def test_defect19_8_grey_16_bit_and_transparent_images_are_refused_by_name(tmp_p
     np.testing.assert_array_equal(read_rgb(tmp_path / "opaque.png"), rgb)  # alpha 255 everywhere: exact
     rgba[2, 3, 3] = 0
     Image.fromarray(rgba).save(tmp_path / "holes.png")
-    with pytest.raises(ImageModeError, match="holes.png: .* with transparent pixels"):
+    with pytest.raises(OSError, match="holes.png: .* with transparent pixels"):
         read_rgb(tmp_path / "holes.png")
 
 
