@@ -211,6 +211,13 @@ def _swap_in(path: Path, staging: Path, command: str, owned: Sequence[str], acce
     old = manifest(path, command)
     if old is None:  # a folder written before manifests: its owned entries, as they were then replaced
         old = [e.name for e in path.iterdir() if any(fnmatch.fnmatchcase(e.name, p) for p in owned)]
+    else:
+        foreign = [rel for rel in new if rel not in set(old) and _exists(path / rel)]
+        if foreign:
+            raise FileExistsError(
+                f"{path / foreign[0]}: exists and was not written by `cov2pose {command}`; move it away and "
+                "run again (nothing was changed)"
+            )
     backup = path / f"{BACKUP}{uuid.uuid4().hex[:8]}"
     backed: list[str] = []
     moved: list[str] = []

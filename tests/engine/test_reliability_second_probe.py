@@ -59,6 +59,32 @@ def test_defect19_2_a_failed_evaluate_leaves_the_previous_results(
     assert _tree(out) == before
 
 
+def test_defect19_2_the_write_rule_in_one_place(tmp_path):
+    """_files.writing_into: a failed run changes nothing; a run replaces exactly what it wrote last time."""
+    from cov2pose._files import MARKER, writing_into
+
+    out = tmp_path / "out"
+    with writing_into(out, "evaluate") as staging:
+        (staging / "sub").mkdir()
+        (staging / "a.txt").write_text("1")
+        (staging / "sub" / "b.txt").write_text("1")
+    (out / "mine.txt").write_text("mine")
+    before = _tree(out)
+    with pytest.raises(RuntimeError), writing_into(out, "evaluate") as staging:
+        (staging / "a.txt").write_text("2")
+        raise RuntimeError("the run fails")
+    assert _tree(out) == before
+    with pytest.raises(FileExistsError, match="mine.txt: exists and was not written by"):
+        with writing_into(out, "evaluate") as staging:
+            (staging / "mine.txt").write_text("theirs")
+    assert _tree(out) == before
+    with writing_into(out, "evaluate") as staging:
+        (staging / "a.txt").write_text("3")
+    after = _tree(out)
+    assert after.pop(MARKER) and after == {"a.txt": b"3", "mine.txt": b"mine"}  # sub/b.txt: its own, gone
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "a.txt", "mine.txt"]
+
+
 def test_defect19_4_synth_overwrite_removes_only_what_synth_wrote(tiny_dataset, tmp_path):
     out = tmp_path / "S"
     shutil.copytree(tiny_dataset, out)  # a dataset synth wrote: 20 training images
