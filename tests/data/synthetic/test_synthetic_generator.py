@@ -141,7 +141,7 @@ def test_default_objects_load_with_realistic_sizes():
         assert model.mesh.texture is not None or model.mesh.colors is not None
 
 
-def test_interrupted_run_leaves_no_scene_that_looks_complete(tmp_path, monkeypatch):
+def test_interrupted_run_leaves_the_last_complete_dataset(tmp_path, monkeypatch):
     from cov2pose.data.synthetic import generator
 
     original = generator.SceneRenderer.render_image
@@ -157,15 +157,17 @@ def test_interrupted_run_leaves_no_scene_that_looks_complete(tmp_path, monkeypat
     out = tmp_path / "out"
     with pytest.raises(KeyboardInterrupt):
         generate_dataset(out, **{**TINY, "n_train": 6, "images_per_scene": 3})
-    scenes = sorted(p.name for p in (out / "train_pbr").iterdir())
-    assert scenes == [".000001.partial", "000000"]
-    complete = out / "train_pbr" / "000000"
-    assert set(read_json(complete / "scene_gt.json")) == {"0", "1", "2"}
-    assert not (out / "dataset_info.json").exists()  # written last, marks a finished dataset
-    # a rerun with overwrite cleans up the partial scene
+    assert not out.exists()  # a new folder: left as it was
     monkeypatch.setattr(generator.SceneRenderer, "render_image", original)
-    generate_dataset(out, overwrite=True, **{**TINY, "n_train": 6, "images_per_scene": 3})
-    assert sorted(p.name for p in (out / "train_pbr").iterdir()) == ["000000", "000001"]
+    generate_dataset(out, **{**TINY, "n_train": 3, "images_per_scene": 3})
+    before = {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}
+    calls["n"] = 0
+    monkeypatch.setattr(generator.SceneRenderer, "render_image", failing)
+    with pytest.raises(KeyboardInterrupt):  # an interrupted --overwrite: the previous dataset stays whole
+        generate_dataset(out, overwrite=True, **{**TINY, "n_train": 6, "images_per_scene": 3})
+    assert {p: p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()} == before
+    assert sorted(p.name for p in (out / "train_pbr").iterdir()) == ["000000"]
+    assert set(read_json(out / "train_pbr" / "000000" / "scene_gt.json")) == {"0", "1", "2"}
 
 
 def test_cli_writes_a_dataset_and_reports_errors(tmp_path, capsys):
