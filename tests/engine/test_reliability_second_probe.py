@@ -137,6 +137,7 @@ def test_defect19_7_cached_features_check_the_image_size(tiny_dataset, tiny_trai
         "000003.png: image is 160x120 (WxH) but this dataset's images are 128x96; expected one image size "
         "per dataset"
     )
+    assert not (tmp_path / "run").exists()  # a failed train into a new folder leaves none (also seen)
 
 
 def _bmp_images(folder, count=3):

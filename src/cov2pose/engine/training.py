@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -420,13 +421,19 @@ def train(cfg: Config, callbacks: list[pl.Callback] | None = None) -> list[Train
     """
     check_inputs(cfg)
     results = []
-    for obj_id in cfg.data.objects:
-        tic = time.perf_counter()
-        result = train_object(cfg, obj_id, callbacks)
-        result.seconds = time.perf_counter() - tic
-        results.append(result)
-        if result.status != "finished":
-            break
+    fresh = not Path(cfg.trainer.out_dir).exists()
+    try:
+        for obj_id in cfg.data.objects:
+            tic = time.perf_counter()
+            result = train_object(cfg, obj_id, callbacks)
+            result.seconds = time.perf_counter() - tic
+            results.append(result)
+            if result.status != "finished":
+                break
+    except Exception:  # a failed run into a new folder that finished nothing leaves no folder (docs/FILES.md)
+        if fresh and not any(r.status == "finished" for r in results):
+            shutil.rmtree(cfg.trainer.out_dir, ignore_errors=True)
+        raise
     return results
 
 
