@@ -79,6 +79,7 @@ def tiny_cfg(tiny_dataset, tmp_path):
 def untrained_checkpoint(tiny_cfg, tiny_dataset, tmp_path):
     """A valid checkpoint for object 1 of the tiny dataset, without training (weights at initialisation)."""
     from cov2pose.engine.checkpoint import save_pose_model
+    from cov2pose.engine.model_card import ModelCard
     from cov2pose.models import build_model
 
     cfg = tiny_cfg()
@@ -86,22 +87,22 @@ def untrained_checkpoint(tiny_cfg, tiny_dataset, tmp_path):
     scene = tiny_dataset / "test" / "000000"
     K = next(iter(json.loads((scene / "scene_camera.json").read_text()).values()))["cam_K"]
     diameter = json.loads((tiny_dataset / "models" / "models_info.json").read_text())["1"]["diameter"]
-    meta = {
-        "obj_id": 1,
-        "dataset": "synthetic",
-        "K": np.reshape(K, (3, 3)).tolist(),
-        "image_size": [96, 128],
-        "input_size": [64, 96],
-        "config": cfg.to_dict(),
-        "model_config": model.config.to_dict(),
-        "normalizer": {"t_min": [-100.0, -100.0, 200.0], "t_range": [200.0, 200.0, 400.0]},
-        "model_info": {
+    card = ModelCard(
+        obj_id=1,
+        dataset="synthetic",
+        K=np.reshape(K, (3, 3)).tolist(),
+        image_size=(96, 128),
+        input_size=(64, 96),
+        training_config=cfg.to_dict(),
+        model_config=model.config.to_dict(),
+        normalizer={"t_min": [-100.0, -100.0, 200.0], "t_range": [200.0, 200.0, 400.0]},
+        model_info={
             "diameter": diameter,
             "symmetric": False,
             "box": {"min_x": -50, "min_y": -40, "min_z": -30, "size_x": 100, "size_y": 80, "size_z": 60},
         },
-    }
-    return save_pose_model(tmp_path / "ckpt" / "best.safetensors", model, meta)
+    )
+    return save_pose_model(tmp_path / "ckpt" / "best.safetensors", model, card)
 
 
 @pytest.fixture

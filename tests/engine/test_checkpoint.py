@@ -10,7 +10,7 @@ import torch
 from cov2pose.engine.checkpoint import (
     UnsafeCheckpointError,
     load_state_dict,
-    read_metadata,
+    read_card,
     resolve_checkpoint,
     safe_torch_load,
     save_pose_model,
@@ -27,23 +27,32 @@ class _CreatesFile:
         return (pathlib.Path.touch, (pathlib.Path(self.path),))
 
 
-def _meta():
-    return {
+def _card(**changes):
+    from cov2pose.engine.model_card import ModelCard
+
+    fields = {
         "obj_id": 5,
-        "K": [[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]],
-        "input_size": [64, 96],
-        "normalizer": {"t_min": [0, 0, 0], "t_range": [1, 1, 1]},
+        "K": ((500.0, 0.0, 320.0), (0.0, 500.0, 240.0), (0.0, 0.0, 1.0)),
+        "input_size": (64, 96),
+        "model_config": {"backbone": "efficientnet_lite0"},
+        "normalizer": {"t_min": [0.0, 0.0, 0.0], "t_range": [1.0, 1.0, 1.0]},
         "model_info": {"diameter": 100.0},
     }
+    return ModelCard(**{**fields, **changes})
+
+
+def _meta():
+    """A card as the JSON of a checkpoint holds it."""
+    return _card().to_dict()
 
 
 def test_safetensors_round_trip_with_metadata(tmp_path):
     net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Linear(4, 2))
-    path = save_pose_model(tmp_path / "best.safetensors", net, _meta())
-    state, meta = load_state_dict(path)
+    path = save_pose_model(tmp_path / "best.safetensors", net, _card())
+    state, card = load_state_dict(path)
     for key, value in net.state_dict().items():
         assert torch.equal(state[key], value)
-    assert meta["obj_id"] == 5 and meta["K"][0][0] == 500.0 and meta["format"] == "cov2pose-model"
+    assert card == _card()  # every field survives the round trip
     assert json.loads((tmp_path / "best.json").read_text())["input_size"] == [64, 96]
     assert resolve_checkpoint(tmp_path) == path  # a run directory resolves to its best model
     assert not list(tmp_path.glob("*.tmp"))
@@ -71,29 +80,27 @@ def test_plain_pickle_file_is_refused(tmp_path):
 
 def test_tensor_only_torch_checkpoint_loads(tmp_path):
     path = tmp_path / "ok.ckpt"
-    torch.save(
-        {"state_dict": {"model.w": torch.ones(2)}, "cov2pose": {"format": "cov2pose-model", "obj_id": 1}},
-        path,
-    )
+    old = {k: v for k, v in _meta().items() if k != "version"}  # card version 1: no version key
+    torch.save({"state_dict": {"model.w": torch.ones(2)}, "cov2pose": old}, path)
     with pytest.warns(UserWarning, match="no SHA-256 digest"):  # written without cov2pose's digest
-        state, meta = load_state_dict(path)
-    assert torch.equal(state["w"], torch.ones(2)) and meta["obj_id"] == 1
+        state, card = load_state_dict(path)
+    assert torch.equal(state["w"], torch.ones(2)) and card.obj_id == 5
 
 
 def test_broken_files_give_clear_errors(tmp_path):
     bad = tmp_path / "bad.safetensors"
     bad.write_bytes(b"not a safetensors file")
     with pytest.raises(ValueError, match="bad.safetensors: not a readable safetensors"):
-        read_metadata(bad)
+        read_card(bad)
     with pytest.raises(FileNotFoundError, match="missing.safetensors"):
-        read_metadata(tmp_path / "missing.safetensors")
+        read_card(tmp_path / "missing.safetensors")
     with pytest.raises(FileNotFoundError, match="without best.safetensors"):
         resolve_checkpoint(tmp_path)
     from safetensors.torch import save_file
 
     save_file({"w": torch.ones(1)}, str(tmp_path / "foreign.safetensors"))
     with pytest.raises(ValueError, match="without cov2pose metadata"):
-        read_metadata(tmp_path / "foreign.safetensors")
+        read_card(tmp_path / "foreign.safetensors")
 
 
 def test_best_export_follows_model_checkpoints_best_score_and_survives_resume(tmp_path):
@@ -102,17 +109,15 @@ def test_best_export_follows_model_checkpoints_best_score_and_survives_resume(tm
     from cov2pose.engine.training import SafeExport
 
     net = torch.nn.Linear(2, 2)
-    module = SimpleNamespace(model=net, export_metadata=lambda: {"epoch": epoch})
+    module = SimpleNamespace(model=net, model_card=lambda: _card(epoch=epoch))
     checkpoints = SimpleNamespace(best_model_score=None)
     export = SafeExport(tmp_path, checkpoints)
 
     def validate(loss, best):
         checkpoints.best_model_score = None if best is None else torch.tensor(best)
         trainer = SimpleNamespace(callback_metrics={"val/loss": torch.tensor(loss)}, is_global_zero=True)
-        export.on_train_epoch_end(trainer, module)
-        return read_metadata(tmp_path / "best.safetensors")["epoch"], read_metadata(
-            tmp_path / "last.safetensors"
-        )
+        export.export(trainer, module)
+        return read_card(tmp_path / "best.safetensors").epoch, read_card(tmp_path / "last.safetensors")
 
     epoch = 0
     assert validate(2.0, 2.0)[0] == 0
@@ -122,7 +127,7 @@ def test_best_export_follows_model_checkpoints_best_score_and_survives_resume(tm
     assert validate(1.0, 1.0)[0] == 1  # a tie is no new best: ModelCheckpoint kept epoch 1
     epoch = 3
     best, last = validate(float("nan"), 1.0)
-    assert best == 1 and last["epoch"] == 2  # a non-finite validation exports nothing
+    assert best == 1 and last.epoch == 2  # a non-finite validation exports nothing
     resumed = SafeExport(tmp_path, checkpoints)
     resumed.load_state_dict(export.state_dict())
     export = resumed
@@ -146,11 +151,11 @@ def test_a_flipped_byte_in_the_weights_is_refused(tmp_path):
     from cov2pose.engine.checkpoint import CorruptCheckpointError
 
     net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.Linear(4, 2))
-    path = save_pose_model(tmp_path / "best.safetensors", net, _meta())
+    path = save_pose_model(tmp_path / "best.safetensors", net, _card())
     _flip_a_weight_byte(path, "1.weight")
-    read_metadata(path)  # the metadata is intact
+    read_card(path)  # the metadata is intact
     with pytest.raises(
-        CorruptCheckpointError, match=r"best.safetensors: the tensors do not match the SHA-256"
+        CorruptCheckpointError, match=r"best.safetensors: the tensors and model card do not match the SHA"
     ):
         load_state_dict(path)
 
@@ -158,11 +163,13 @@ def test_a_flipped_byte_in_the_weights_is_refused(tmp_path):
 def test_a_checkpoint_written_before_digests_loads_with_one_warning(tmp_path):
     from safetensors.torch import save_file
 
-    from cov2pose.engine.checkpoint import FORMAT, METADATA_KEY
+    from cov2pose.engine.checkpoint import METADATA_KEY
+    from cov2pose.engine.model_card import FORMAT
 
     weights = {"w": torch.arange(6.0).reshape(2, 3)}
     path = tmp_path / "old.safetensors"
-    save_file(weights, str(path), metadata={METADATA_KEY: json.dumps({"format": FORMAT, **_meta()})})
+    old = {k: v for k, v in _meta().items() if k != "version"}  # card version 1
+    save_file(weights, str(path), metadata={METADATA_KEY: json.dumps({**old, "format": FORMAT})})
     with pytest.warns(UserWarning, match="old.safetensors: no SHA-256 digest") as record:
         state, _ = load_state_dict(path)
         load_state_dict(path)  # once per file
@@ -179,7 +186,7 @@ def test_a_flipped_byte_in_a_lightning_checkpoint_is_refused(tmp_path):
     ckpt = {
         "state_dict": {"model.w": torch.arange(300, dtype=torch.float32)},
         "optimizer_states": [{"state": {0: {"exp_avg": torch.ones(300)}}, "param_groups": []}],
-        "cov2pose": {"format": "cov2pose-model", "obj_id": 1},
+        "cov2pose": _meta(),
     }
     ckpt[DIGEST_KEY] = lightning_checkpoint_digest(ckpt)
     good, bad = tmp_path / "good.ckpt", tmp_path / "bad.ckpt"
@@ -190,5 +197,5 @@ def test_a_flipped_byte_in_a_lightning_checkpoint_is_refused(tmp_path):
     at = data.find(raw)  # torch stores tensor bytes uncompressed in its zip archive
     data[at + 5] ^= 0x01
     bad.write_bytes(bytes(data))
-    with pytest.raises(CorruptCheckpointError, match="bad.ckpt: the tensors do not match"):
+    with pytest.raises(CorruptCheckpointError, match="bad.ckpt: the tensors and model card do not match"):
         load_state_dict(bad)

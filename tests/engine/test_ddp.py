@@ -6,7 +6,7 @@ import os
 import subprocess
 import sys
 
-from cov2pose.engine.checkpoint import read_metadata
+from cov2pose.engine.checkpoint import read_card
 from cov2pose.engine.config import dump_config
 
 
@@ -33,10 +33,10 @@ def test_ddp_two_cpu_processes_split_the_data(tiny_cfg, tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     best = tmp_path / "run" / "obj_000001" / "best.safetensors"
     assert best.is_file(), proc.stdout
-    meta = read_metadata(best)
+    card = read_card(best)
     # each of the 2 ranks sees half of the training split per epoch
-    per_rank = -(-meta["train_size"] // 2)
-    assert meta["global_step"] == -(-per_rank // cfg.trainer.batch_size)
+    per_rank = -(-card.train_size // 2)
+    assert card.global_step == -(-per_rank // cfg.trainer.batch_size)
     assert (
         "ddp" in (proc.stdout + proc.stderr).lower() or "distributed" in (proc.stdout + proc.stderr).lower()
     )

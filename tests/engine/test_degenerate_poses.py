@@ -10,7 +10,7 @@ import torch
 
 from cov2pose.cli import main
 from cov2pose.data.results import read_results_csv
-from cov2pose.engine.checkpoint import load_pose_model, read_metadata, save_pose_model
+from cov2pose.engine.checkpoint import load_pose_model, read_card, save_pose_model
 
 
 @pytest.fixture
@@ -21,8 +21,7 @@ def blind_checkpoint(untrained_checkpoint, tmp_path):
     with torch.no_grad():
         for p in model.backbone.parameters():
             p.zero_()
-    meta = {k: v for k, v in read_metadata(untrained_checkpoint).items() if k not in ("format", "version")}
-    return save_pose_model(tmp_path / "blind" / "best.safetensors", model, meta)
+    return save_pose_model(tmp_path / "blind" / "best.safetensors", model, read_card(untrained_checkpoint))
 
 
 def _assert_rotations(rows):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from cov2pose.engine.checkpoint import load_state_dict, read_metadata
+from cov2pose.engine.checkpoint import load_state_dict, read_card
 from cov2pose.engine.config import apply_overrides
 from cov2pose.engine.evaluation import evaluate
 from cov2pose.engine.prediction import predict
@@ -34,15 +34,15 @@ def test_train_evaluate_predict(tiny_cfg, tiny_dataset, tmp_path):
     cfg = tiny_cfg()
     [result] = train(cfg)
     assert result.status == "finished", result.message
-    meta = read_metadata(result.best)
+    card = read_card(result.best)
     info = json.loads((tiny_dataset / "models" / "models_info.json").read_text())["1"]
-    assert meta["obj_id"] == 1 and meta["dataset"] == "synthetic"
-    np.testing.assert_allclose(meta["K"], _scene_K(tiny_dataset))
-    assert meta["input_size"] == [64, 96] and meta["image_size"] == [96, 128]
-    assert meta["model_info"]["diameter"] == pytest.approx(info["diameter"])
-    assert meta["model_info"]["symmetric"] is False
-    assert set(meta["normalizer"]) >= {"t_min", "t_range"}
-    assert meta["config"]["model"]["backbone"] == "efficientnet_lite0"
+    assert card.obj_id == 1 and card.dataset == "synthetic"
+    np.testing.assert_allclose(card.K, _scene_K(tiny_dataset))
+    assert card.input_size == (64, 96) and card.image_size == (96, 128)
+    assert card.diameter == pytest.approx(info["diameter"])
+    assert card.symmetric is False
+    assert set(card.normalizer) >= {"t_min", "t_range"}
+    assert card.training_config["model"]["backbone"] == "efficientnet_lite0"
     assert (result.run_dir / "normalizer.json").is_file()
     assert (result.run_dir / "checkpoints" / "last.ckpt").is_file()
 
@@ -121,8 +121,8 @@ def test_resumed_run_continues_where_it_stopped(tiny_cfg, tmp_path):
     assert first.status == second.status == full.status == "finished"
     state_full, meta_full = _weights(full.last)
     state_split, meta_split = _weights(second.last)
-    assert meta_split["epoch"] == meta_full["epoch"] == 1
-    assert meta_split["global_step"] == meta_full["global_step"] > 0
+    assert meta_split.epoch == meta_full.epoch == 1
+    assert meta_split.global_step == meta_full.global_step > 0
     for key, value in state_full.items():
         torch.testing.assert_close(state_split[key], value, rtol=1e-5, atol=1e-6, msg=key)
 
@@ -163,17 +163,17 @@ def test_interrupt_leaves_a_resumable_checkpoint(tiny_cfg, how):
     assert stopped.status == "interrupted" and "trainer.resume=auto" in stopped.message
     ckpts = stopped.run_dir / "checkpoints"
     assert torch.load(ckpts / "interrupted.ckpt", weights_only=True)["global_step"] == 7
-    steps_per_epoch = -(-read_metadata(stopped.last)["train_size"] // cfg.trainer.batch_size)
+    steps_per_epoch = -(-read_card(stopped.last).train_size // cfg.trainer.batch_size)
     assert torch.load(ckpts / "last.ckpt", weights_only=True)["global_step"] == steps_per_epoch
     [resumed] = train(apply_overrides(cfg, ["trainer.resume=auto"]))
     assert resumed.status == "finished"
-    assert read_metadata(resumed.last)["global_step"] == 2 * steps_per_epoch
+    assert read_card(resumed.last).global_step == 2 * steps_per_epoch
 
 
 def test_a_run_interrupted_mid_epoch_resumes_to_the_uninterrupted_result(tiny_cfg, tmp_path):
     extra = ["trainer.max_epochs=3", "model.freeze_backbone=true", "data.cache_features=true"]
     [full] = train(tiny_cfg(f"trainer.out_dir={tmp_path / 'full'}", *extra))
-    steps_per_epoch = -(-read_metadata(full.last)["train_size"] // 4)  # batch size 4
+    steps_per_epoch = -(-read_card(full.last).train_size // 4)  # batch size 4
     split = tiny_cfg(f"trainer.out_dir={tmp_path / 'split'}", *extra)
     [stopped] = train(split, callbacks=[_SendAt(steps_per_epoch + 2, "sigterm")])  # inside the second epoch
     assert stopped.status == "interrupted"
@@ -183,8 +183,8 @@ def test_a_run_interrupted_mid_epoch_resumes_to_the_uninterrupted_result(tiny_cf
     assert resumed.status == full.status == "finished"
     state_full, meta_full = _weights(full.last)
     state_resumed, meta_resumed = _weights(resumed.last)
-    assert meta_resumed["global_step"] == meta_full["global_step"] == 3 * steps_per_epoch
-    assert meta_resumed["metrics"]["val/loss"] == pytest.approx(meta_full["metrics"]["val/loss"], rel=1e-6)
+    assert meta_resumed.global_step == meta_full.global_step == 3 * steps_per_epoch
+    assert meta_resumed.metrics["val/loss"] == pytest.approx(meta_full.metrics["val/loss"], rel=1e-6)
     for key, value in state_full.items():
         torch.testing.assert_close(state_resumed[key], value, rtol=1e-5, atol=1e-6, msg=key)
 
@@ -212,6 +212,6 @@ def test_nan_stops_the_run_and_keeps_the_last_good_checkpoint(tiny_cfg, what):
     assert result.status == "diverged"
     assert "became nan" in result.message.lower() and "epoch 1" in result.message
     for path in (result.best, result.last):
-        state, meta = load_state_dict(path)
-        assert meta["epoch"] == 0
+        state, card = load_state_dict(path)
+        assert card.epoch == 0
         assert all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point())

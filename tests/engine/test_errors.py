@@ -91,11 +91,18 @@ def test_checkpoint_of_another_object_is_refused(untrained_checkpoint, tiny_data
     assert not (tmp_path / "eval" / "metrics.json").exists()
 
 
-def test_resume_from_another_objects_checkpoint_is_refused(tiny_cfg, tmp_path):
+def test_resume_from_another_objects_checkpoint_is_refused(untrained_checkpoint, tmp_path):
+    import dataclasses
+
+    from cov2pose.engine.checkpoint import DIGEST_KEY, lightning_checkpoint_digest, read_card
     from cov2pose.engine.training import check_resume_checkpoint
 
     path = tmp_path / "obj2.ckpt"
-    torch.save({"state_dict": {}, "cov2pose": {"format": "cov2pose-model", "obj_id": 2}}, path)
+    ckpt = {
+        "state_dict": {},
+        "cov2pose": dataclasses.replace(read_card(untrained_checkpoint), obj_id=2).to_dict(),
+    }
+    torch.save({**ckpt, DIGEST_KEY: lightning_checkpoint_digest(ckpt)}, path)
     with pytest.raises(ValueError, match="made for object 2, not object 1"):
         check_resume_checkpoint(path, 1)
 

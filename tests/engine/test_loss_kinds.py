@@ -117,8 +117,8 @@ def test_training_a_symmetric_object_with_the_symmetric_loss(tiny_cfg, tmp_path,
     cfg = apply_overrides(tiny_cfg("trainer.max_epochs=1", "loss.kind=symmetric"), [f"data.root={root}"])
     [result] = train(cfg)
     assert result.status == "finished"
-    from cov2pose.engine.checkpoint import read_metadata
+    from cov2pose.engine.checkpoint import read_card
 
-    meta = read_metadata(result.best)
-    assert meta["model_info"]["symmetries"]["axis"] == [0.0, 0.0, 1.0]
-    assert np.isfinite(meta["metrics"]["val/loss"])
+    card = read_card(result.best)
+    assert card.symmetries["axis"] == [0.0, 0.0, 1.0]
+    assert np.isfinite(card.metrics["val/loss"])

@@ -4,7 +4,7 @@
     train(cfg)                                one model per object; best/last .safetensors + resumable .ckpt
     evaluate(checkpoint, data_root, out_dir)  results.csv, metrics.json, report.md, vis/
     predict(checkpoint, images, out_csv)      poses for images without ground truth
-    load_pose_model(path)                     (network, metadata) from a checkpoint, without running pickles
+    load_pose_model(path)                     (network, model card) from a checkpoint, without running pickles
     run_demo(out, quick)                      synthesise, train, evaluate on a CPU
 
 Names are imported on first use, so ``import cov2pose.engine`` stays cheap.
@@ -21,7 +21,8 @@ __getattr__, __dir__, __all__ = lazy_exports(
         ".training": ("train", "train_object"),
         ".evaluation": ("evaluate",),
         ".prediction": ("predict", "PosePredictor"),
-        ".checkpoint": ("load_pose_model", "save_pose_model", "read_metadata", "UnsafeCheckpointError"),
+        ".checkpoint": ("load_pose_model", "save_pose_model", "read_card", "UnsafeCheckpointError"),
+        ".model_card": ("ModelCard",),
         ".lightning_module": ("PoseLitModule",),
         ".datamodule": ("PoseDataModule",),
         ".demo": ("run_demo",),

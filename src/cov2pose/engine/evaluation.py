@@ -20,8 +20,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from cov2pose.engine.checkpoint import BEST_NAME, read_metadata, resolve_checkpoint
-from cov2pose.engine.config import Config
+from cov2pose.engine.checkpoint import BEST_NAME, read_card, resolve_checkpoint
+from cov2pose.engine.config import DataConfig
+from cov2pose.engine.model_card import ModelCard
 
 ADD_S_KEY = "add(-s)"
 DEGENERATE_KEY = "degenerate_rotations"  # per object: poses whose rotation is the 6D fallback (score 0)
@@ -32,16 +33,17 @@ EVALUATED_FOLDERS = ("train", "demo", "benchmark")  # commands whose folders eva
 
 @dataclass
 class CheckpointOnData:
-    """One checkpoint to evaluate, its metadata and config, and the dataset split it is evaluated on."""
+    """One checkpoint to evaluate, its model card and data section, and the dataset split it is evaluated
+    on."""
 
     path: Path
-    meta: dict[str, Any]
-    config: Config
+    card: ModelCard
+    data: DataConfig
     dataset: Any
 
     @property
     def obj_id(self) -> int:
-        return int(self.meta["obj_id"])
+        return self.card.obj_id
 
 
 @dataclass(frozen=True)
@@ -83,10 +85,13 @@ def _open_on(path: Path, data_root: Path, split: str) -> CheckpointOnData:
     """The checkpoint at ``path`` with the split of ``data_root`` it is evaluated on (no transform yet)."""
     from cov2pose.engine.datamodule import build_dataset
 
-    meta = read_metadata(path)
-    config = Config.from_dict(meta["config"], source=f"{path}: config")
-    data = config.data.replace(root=str(data_root))
-    obj_id = int(meta["obj_id"])
+    card = read_card(path)
+    # only the data section of the training config: the rest may be of an older config schema
+    if not isinstance(card.training_config.get("data"), dict):
+        raise ValueError(f"{path}: model card without the data section of its training config")
+    data = DataConfig.from_dict(card.training_config["data"], source=f"{path}: config data")
+    data = data.replace(root=str(data_root))
+    obj_id = card.obj_id
     try:
         dataset = build_dataset(data, split, obj_id, None, test=True)
     except ValueError as exc:
@@ -96,7 +101,7 @@ def _open_on(path: Path, data_root: Path, split: str) -> CheckpointOnData:
                 f"was made for ({exc})"
             ) from exc
         raise
-    return CheckpointOnData(path, meta, config, dataset)
+    return CheckpointOnData(path, card, data, dataset)
 
 
 def _check_fits(target: CheckpointOnData, data_root: Path) -> None:
@@ -105,15 +110,15 @@ def _check_fits(target: CheckpointOnData, data_root: Path) -> None:
     from cov2pose.engine.datamodule import check_intrinsics, first_sample_info
 
     info = first_sample_info(target.dataset)
-    if target.config.data.kind != "bop":
+    if target.data.kind != "bop":
         return
-    meta = target.meta
-    check_same_object(data_root, target.obj_id, (meta.get("model_info") or {}).get("diameter"), target.path)
+    card = target.card
+    check_same_object(data_root, target.obj_id, card.diameter, target.path)
     check_intrinsics(info["K"], f"{info['image_path']} (scene_camera.json of {data_root})")
-    if meta.get("image_size") and list(info["orig_size"]) != list(meta["image_size"]):
+    if card.image_size and tuple(info["orig_size"]) != card.image_size:
         raise ValueError(
             f"{info['image_path']}: images are {info['orig_size'][1]}x{info['orig_size'][0]} (WxH) but "
-            f"{target.path} was trained on {meta['image_size'][1]}x{meta['image_size'][0]} images"
+            f"{target.path} was trained on {card.image_size[1]}x{card.image_size[0]} images"
         )
 
 
@@ -121,7 +126,7 @@ def open_checkpoints(checkpoint: str | Path, data_root: Path, split: str) -> lis
     """Every checkpoint at ``checkpoint`` opened on its dataset, checked before the first forward pass: a bad
     object or split fails at once."""
     targets = [_open_on(path, data_root, split) for path in find_checkpoints(checkpoint)]
-    kinds = {t.config.data.kind for t in targets}
+    kinds = {t.data.kind for t in targets}
     if len(kinds) != 1:
         raise ValueError(f"{checkpoint}: checkpoints of different dataset kinds {sorted(kinds)}")
     for target in targets:
@@ -166,8 +171,8 @@ def _write_outputs(out_dir: Path, targets, split: str, data_root: Path, results:
 
     write_results_csv(out_dir / "results.csv", [row for r in results.values() for row in r["rows"]])
     metrics = {
-        "dataset": targets[0].meta.get("dataset") or targets[0].config.data.name,
-        "kind": targets[0].config.data.kind,
+        "dataset": targets[0].card.dataset or targets[0].data.name,
+        "kind": targets[0].data.kind,
         "split": split,
         "data_root": str(data_root),
         "checkpoints": {str(t.obj_id): str(t.path) for t in targets},
@@ -200,10 +205,9 @@ def _mean_scores(per_object: dict[int, dict[str, Any]]) -> dict[str, float]:
 def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> dict[str, Any]:
     """Predict the split with one checkpoint: {"rows": results-CSV rows, "scores", ["relative_errors"]}."""
     from cov2pose.engine.checkpoint import load_pose_model
-    from cov2pose.pose import TranslationNormalizer
 
-    model, _ = load_pose_model(target.path, map_location=options.device)
-    normalizer = TranslationNormalizer.from_dict(target.meta["normalizer"])
+    model, card = load_pose_model(target.path, map_location=options.device)  # its digest checked
+    normalizer = card.translation_normalizer()
     predictions = _predict_split(model, normalizer, target, options)
     found = predictions
     rows = [  # a fallback rotation (degenerate 6D output) is reported with score 0
@@ -213,7 +217,7 @@ def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> di
         )
     ]
     result: dict[str, Any] = {"rows": rows}
-    kind = target.config.data.kind
+    kind = target.data.kind
     if kind == "bop":
         scores, result["relative_errors"] = _bop_scores(target, options.data_root, predictions)
     else:
@@ -235,7 +239,7 @@ def _predict_split(model, normalizer, target: CheckpointOnData, options: Evaluat
     from cov2pose.engine.datamodule import make_transform
 
     dataset = target.dataset
-    dataset.transform = _KeepOriginal(make_transform(model.backbone, target.meta["input_size"], train=False))
+    dataset.transform = _KeepOriginal(make_transform(model.backbone, target.card.input_size, train=False))
     loader = DataLoader(dataset, batch_size=options.batch_size, shuffle=False, collate_fn=collate_samples)
     count = min(options.num_vis, len(dataset))
     picture_at = set(np.linspace(0, len(dataset) - 1, num=count).round().astype(int).tolist())
@@ -281,13 +285,13 @@ def _bop_scores(
     from cov2pose.data.bop import load_model_points
     from cov2pose.metrics import add_batch, adi_batch, object_scores, translation_error
 
-    info = target.meta.get("model_info") or {}
+    card = target.card
     points = np.asarray(load_model_points(data_root, target.obj_id), dtype=np.float64)
-    diameter, symmetric = float(info["diameter"]), bool(info.get("symmetric", False))
+    diameter, symmetric = float(card.diameter), card.symmetric
     poses = (found.R_pred, found.t_pred, found.R_gt, found.t_gt)
     add_err, adi_err = add_batch(*poses, points), adi_batch(*poses, points)
     paper = object_scores(add_err, adi_err, diameter, symmetric)
-    rot = _rotation_error_deg(found.R_pred, found.R_gt, info.get("symmetries") if symmetric else None)
+    rot = _rotation_error_deg(found.R_pred, found.R_gt, card.symmetries if symmetric else None)
     trans = np.asarray(translation_error(found.t_pred, found.t_gt))
     add_s = adi_err if symmetric else add_err
     scores = {
@@ -302,7 +306,7 @@ def _bop_scores(
         "translation_error_mm_median": float(np.median(trans)),
         "depth_error_mm_mean": float(np.abs(found.t_pred[:, 2] - found.t_gt[:, 2]).mean()),
         "symmetric": symmetric,
-        "rotation_error_up_to_symmetry": bool(symmetric and info.get("symmetries")),
+        "rotation_error_up_to_symmetry": bool(symmetric and card.symmetries),
         "diameter_mm": diameter,
     }
     return scores, add_s / diameter
@@ -310,7 +314,7 @@ def _bop_scores(
 
 def _rotation_error_deg(R_pred: np.ndarray, R_gt: np.ndarray, symmetries: dict | None) -> np.ndarray:
     """Angle of R_pred^T R_gt in degrees; for an object with declared symmetries (the checkpoint's
-    ``model_info["symmetries"]``) the least angle over them, since the plain angle of a symmetric object's
+    ``card.symmetries``) the least angle over them, since the plain angle of a symmetric object's
     pose measures an ambiguity, not an error. Without symmetries it is the plain geodesic angle."""
     from cov2pose.pose import symmetric_geodesic_distance, symmetry_tensors
 
@@ -342,7 +346,7 @@ def _save_pictures(target: CheckpointOnData, found: Predictions, vis_dir: Path) 
     """The picked samples with predicted (blue) and ground-truth (green) 3D boxes (BOP objects only)."""
     from cov2pose.viz import box_corners_from_models_info, save_pose_visualisation
 
-    box = (target.meta.get("model_info") or {}).get("box")
+    box = target.card.box
     if not box:
         return
     corners = box_corners_from_models_info(box)

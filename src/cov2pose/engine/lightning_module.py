@@ -9,6 +9,7 @@ fault handling are callbacks (:mod:`cov2pose.engine.training`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -16,6 +17,7 @@ import lightning.pytorch as pl
 import torch
 
 from cov2pose.engine.config import OptimConfig
+from cov2pose.engine.model_card import ModelCard
 from cov2pose.pose import (
     TranslationNormalizer,
     add_distances,
@@ -71,8 +73,8 @@ class PoseLitModule(pl.LightningModule):
         loss_kind: "pose" (the head's loss), "symmetric" or "points" (see ``LossConfig``).
         symmetries: the object's symmetry rotations ``{"discrete": [3 x 3], "axis": [3] or None}`` (for
             ``loss_kind="symmetric"``).
-        metadata: JSON-serialisable checkpoint metadata (config, object id, K, ...), stored in every ``.ckpt``
-            and, with the normaliser and the training state, in every exported model.
+        card: the :class:`ModelCard` of the run (network, object, data, config); with the normaliser and
+            the training state filled in (:meth:`model_card`), it goes into every ``.ckpt`` and export.
         split: a BackboneSplit (its prefix is frozen at every epoch start), or None.
     """
 
@@ -84,7 +86,7 @@ class PoseLitModule(pl.LightningModule):
         points: torch.Tensor | None = None,
         diameter: float | None = None,
         symmetric: bool = False,
-        metadata: dict[str, Any] | None = None,
+        card: ModelCard | None = None,
         split=None,
         loss_kind: str = "pose",
         symmetries: dict[str, Any] | None = None,
@@ -106,7 +108,7 @@ class PoseLitModule(pl.LightningModule):
             self.points = None
         self.diameter = None if diameter is None else float(diameter)
         self.symmetric = bool(symmetric)
-        self.metadata = dict(metadata or {})
+        self.card = card
         self.loss_kind = loss_kind
         if loss_kind == "points" and (self.points is None or not self.diameter):
             raise ValueError("loss.kind=points needs the object's model points and diameter")
@@ -254,26 +256,26 @@ class PoseLitModule(pl.LightningModule):
             self.split.freeze_prefix()  # Lightning put every module in train mode
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        from cov2pose.engine.checkpoint import DIGEST_KEY, lightning_checkpoint_digest
+        from cov2pose.engine.checkpoint import DIGEST_KEY, METADATA_KEY, lightning_checkpoint_digest
 
-        checkpoint["cov2pose"] = self.export_metadata()
+        if self.card is not None:
+            checkpoint[METADATA_KEY] = self.model_card().to_dict()
         checkpoint[DIGEST_KEY] = lightning_checkpoint_digest(checkpoint)  # checked at load
 
-    def export_metadata(self) -> dict[str, Any]:
-        """Everything a user of the weights needs, as plain JSON types."""
-        from cov2pose.engine.checkpoint import FORMAT, FORMAT_VERSION
-
-        meta = {"format": FORMAT, "version": FORMAT_VERSION, **self.metadata}
-        meta.update(
-            normalizer=self.normalizer.to_dict(),
-            epoch=self._epoch_or_zero(),
-            global_step=self._step_or_zero(),
-        )
+    def model_card(self) -> ModelCard:
+        """The run's card with the normaliser and the training state (epoch, step, finite metrics) of now."""
+        if self.card is None:
+            raise ValueError("PoseLitModule: built without a model card; pass card=ModelCard(...)")
         metrics = {}
         if self._trainer is not None:
             for key, value in self.trainer.callback_metrics.items():
                 value = float(value)
                 if math.isfinite(value):
                     metrics[key] = value
-        meta["metrics"] = metrics
-        return meta
+        return dataclasses.replace(
+            self.card,
+            normalizer=self.normalizer.to_dict(),
+            epoch=self._epoch_or_zero(),
+            global_step=self._step_or_zero(),
+            metrics=metrics,
+        )

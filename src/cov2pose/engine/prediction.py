@@ -75,16 +75,15 @@ class PosePredictor:
         from cov2pose.engine.checkpoint import load_pose_model
         from cov2pose.engine.datamodule import make_transform
         from cov2pose.engine.device import resolve_device
-        from cov2pose.pose import TranslationNormalizer
 
         self.device = resolve_device(device)
-        self.model, self.meta = load_pose_model(checkpoint, map_location=self.device)
-        self.normalizer = TranslationNormalizer.from_dict(self.meta["normalizer"])
-        self.input_size = tuple(self.meta["input_size"])
-        self.image_size = tuple(self.meta["image_size"]) if self.meta.get("image_size") else None
+        self.model, self.card = load_pose_model(checkpoint, map_location=self.device)
+        self.normalizer = self.card.translation_normalizer()
+        self.input_size = self.card.input_size
+        self.image_size = self.card.image_size
         self.transform = make_transform(self.model.backbone, self.input_size, train=False)
-        self.obj_id = int(self.meta.get("obj_id", 0))
-        self.K = np.asarray(self.meta["K"], dtype=np.float64) if self.meta.get("K") else None
+        self.obj_id = self.card.obj_id
+        self.K = None if self.card.K is None else np.asarray(self.card.K, dtype=np.float64)
 
     def to_input(self, image: np.ndarray) -> torch.Tensor:
         if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
@@ -114,7 +113,7 @@ class PosePredictor:
     def box_corners(self) -> np.ndarray | None:
         from cov2pose.viz import box_corners_from_models_info
 
-        box = (self.meta.get("model_info") or {}).get("box")
+        box = self.card.box
         return box_corners_from_models_info(box) if box else None
 
 

@@ -18,27 +18,34 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
+import os
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
 import numpy as np
 import torch
+from lightning.fabric.plugins import TorchCheckpointIO
 from lightning.pytorch.callbacks import Checkpoint, ModelCheckpoint
 from lightning.pytorch.utilities.exceptions import SIGTERMException
+from lightning.pytorch.utilities.warnings import PossibleUserWarning
 
+from cov2pose._files import atomic_path
 from cov2pose.engine.checkpoint import (
     BEST_NAME,
     LAST_NAME,
     load_lightning_checkpoint,
-    read_metadata,
+    read_card,
     save_pose_model,
 )
 from cov2pose.engine.config import Config, TrainerConfig, dump_config
 from cov2pose.engine.lightning_module import NonFiniteLossError, PoseLitModule
+from cov2pose.engine.model_card import ModelCard
 from cov2pose.errors import UserError
 
 
@@ -63,8 +70,11 @@ def object_run_dir(cfg: Config, obj_id: int) -> Path:
 
 # ------------------------------------------------------------------ callbacks
 class SafeExport(Checkpoint):
-    """After each epoch's validation: ``last.safetensors``; ``best.safetensors`` when ``checkpoints`` (the
-    ModelCheckpoint that keeps ``best.ckpt``) has taken a new best validation loss since the last export.
+    """At each epoch's end, after ``checkpoints`` (the ModelCheckpoint that keeps ``best.ckpt``):
+    ``last.safetensors``; ``best.safetensors`` when ``checkpoints`` has taken a new best validation loss
+    since the last export; then ``checkpoints/last.ckpt``, so that the state a run resumes from is the end
+    of its last epoch and holds this export (Lightning's own ``save_last`` writes only on a new best, and
+    before this callback has run).
 
     A :class:`Checkpoint`, so that Lightning runs it after the ModelCheckpoint listed before it. Its state
     (in every .ckpt) is the best score it exported, so that a resumed run does not export a worse model.
@@ -76,14 +86,19 @@ class SafeExport(Checkpoint):
         self.exported_best: float | None = None
 
     def on_train_epoch_end(self, trainer: pl.Trainer, module: PoseLitModule) -> None:
+        self.export(trainer, module)
+        trainer.save_checkpoint(self.run_dir / "checkpoints" / LAST_CKPT)  # every rank: it synchronises
+
+    def export(self, trainer: pl.Trainer, module: PoseLitModule) -> None:
+        """The safetensors exports of this epoch (rank zero, a finite validation loss only)."""
         loss = trainer.callback_metrics.get("val/loss")
         if loss is None or not torch.isfinite(loss) or not trainer.is_global_zero:
             return  # a non-finite validation never replaces a good checkpoint
-        meta = module.export_metadata()
-        save_pose_model(self.run_dir / LAST_NAME, module.model, meta)
+        card = module.model_card()
+        save_pose_model(self.run_dir / LAST_NAME, module.model, card)
         best = self.checkpoints.best_model_score
         if best is not None and float(best) != self.exported_best:
-            save_pose_model(self.run_dir / BEST_NAME, module.model, meta)
+            save_pose_model(self.run_dir / BEST_NAME, module.model, card)
             self.exported_best = float(best)
 
     def state_dict(self) -> dict[str, Any]:
@@ -95,6 +110,7 @@ class SafeExport(Checkpoint):
         self.exported_best = None if best is None or not math.isfinite(best) else float(best)
 
 
+LAST_CKPT = "last.ckpt"
 INTERRUPTED_NAME = "interrupted.ckpt"
 
 
@@ -162,7 +178,7 @@ def _callbacks(
         monitor="val/loss",
         mode="min",
         save_top_k=1,
-        save_last=True,
+        save_last=False,  # SafeExport writes last.ckpt after its exports, at every epoch's end
         auto_insert_metric_name=False,
     )
     faults = FaultHandler(run_dir / "checkpoints")
@@ -185,10 +201,10 @@ def check_resume_checkpoint(path: Path, obj_id: int, model_section: dict | None 
     """Refuse an unsafe or corrupted resume checkpoint, one made for another object, or (``model_section``:
     the config's ``model`` section as a dict) one made with another network, before training."""
     load_lightning_checkpoint(path)
-    meta = read_metadata(path)
-    if int(meta.get("obj_id", obj_id)) != int(obj_id):
-        raise ValueError(f"{path}: checkpoint made for object {meta.get('obj_id')}, not object {obj_id}")
-    stored = (meta.get("config") or {}).get("model")
+    card = read_card(path)
+    if card.obj_id != int(obj_id):
+        raise ValueError(f"{path}: checkpoint made for object {card.obj_id}, not object {obj_id}")
+    stored = card.training_config.get("model")
     if model_section is not None and isinstance(stored, dict):
         stored, model_section = json.loads(json.dumps(stored)), json.loads(json.dumps(model_section))
         changed = sorted(k for k in set(stored) | set(model_section) if stored.get(k) != model_section.get(k))
@@ -208,7 +224,7 @@ def resume_checkpoint(cfg: Config, run_dir: Path, obj_id: int) -> Path | None:
     """
     resume = cfg.trainer.resume
     if resume == "auto":
-        path = run_dir / "checkpoints" / "last.ckpt"
+        path = run_dir / "checkpoints" / LAST_CKPT
         resume = path if path.is_file() else None
         if resume is None and not any((run_dir / n).exists() for n in (BEST_NAME, LAST_NAME)):
             return None  # stopped before its first epoch ended: a new run in the same folder
@@ -276,7 +292,7 @@ def feature_cache(cfg: Config, model, split):
 
 
 def build_module(cfg: Config, obj_id: int, model, datamodule, split) -> PoseLitModule:
-    """The LightningModule of one object: its validation points and the metadata its checkpoints carry."""
+    """The LightningModule of one object: its validation points and the model card its checkpoints carry."""
     info: dict[str, Any] = {}
     if cfg.data.kind == "bop":
         from cov2pose.data.bop import object_model_info
@@ -285,30 +301,33 @@ def build_module(cfg: Config, obj_id: int, model, datamodule, split) -> PoseLitM
     points = info.pop("points", None)
     if points is not None:
         points = subsample_points(points, cfg.data.eval_points, cfg.seed)
-    metadata = {
-        "obj_id": int(obj_id),
-        "dataset": cfg.data.name,
-        "dataset_kind": cfg.data.kind,
-        "K": np.asarray(datamodule.info["K"]).tolist(),
-        "image_size": datamodule.info["orig_size"],
-        "input_size": list(cfg.model.input_size),
-        "model_info": info,
-        "train_size": len(datamodule.train_idx),
-        "val_size": len(datamodule.val_idx),
-        "config": cfg.to_dict(),
-        "model_config": model.config.to_dict(),
-    }
+    symmetries = info.pop("symmetries", None)
+    card = ModelCard(
+        obj_id=int(obj_id),
+        model_config=model.config.to_dict(),
+        normalizer=datamodule.normalizer.to_dict(),
+        input_size=tuple(cfg.model.input_size),
+        training_config=cfg.to_dict(),
+        model_info=info,
+        symmetries=symmetries,
+        dataset=cfg.data.name,
+        dataset_kind=cfg.data.kind,
+        K=tuple(map(tuple, np.asarray(datamodule.info["K"], dtype=float).tolist())),
+        image_size=tuple(datamodule.info["orig_size"]),
+        train_size=len(datamodule.train_idx),
+        val_size=len(datamodule.val_idx),
+    )
     return PoseLitModule(
         model,
         cfg.optim,
         datamodule.normalizer,
         points=points,
-        diameter=info.get("diameter"),
-        symmetric=bool(info.get("symmetric", False)),
-        metadata=metadata,
+        diameter=card.diameter,
+        symmetric=card.symmetric,
+        card=card,
         split=split,
         loss_kind=cfg.loss.kind,
-        symmetries=info.get("symmetries"),
+        symmetries=symmetries,
     )
 
 
@@ -347,24 +366,27 @@ def _fit(
 ) -> tuple[str, str]:
     """Run ``trainer.fit``; (status, message) of how it ended."""
     try:
-        trainer.fit(
-            module, datamodule=datamodule, ckpt_path=str(resume) if resume else None, weights_only=True
-        )
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=_EVAL_MODE_WARNING, category=PossibleUserWarning)
+            trainer.fit(
+                module, datamodule=datamodule, ckpt_path=str(resume) if resume else None, weights_only=True
+            )
     except NonFiniteLossError as exc:
         return "diverged", str(exc)
     except (KeyboardInterrupt, SystemExit) as exc:
         if not trainer.interrupted and not isinstance(exc, SIGTERMException):
             raise
-        obj_id, last = module.metadata.get("obj_id"), faults.ckpt_dir / "last.ckpt"
+        obj_id, last = module.card.obj_id, faults.ckpt_dir / LAST_CKPT
+        # epochs counted from 1, as the epoch log counts them: the end of epoch E is current_epoch E
         again = (
-            f"from the end of epoch {trainer.current_epoch - 1} ({last})"
+            f"continues from the end of epoch {trainer.current_epoch} ({last})"
             if last.is_file()
-            else "from the start"
+            else ("starts again from the beginning")
         )
         return "interrupted", (
-            f"training of object {obj_id} interrupted in epoch {trainer.current_epoch}, step "
-            f"{trainer.global_step} (state saved to {faults.saved}); trainer.resume=auto trains again "
-            f"{again}, which ends as an uninterrupted run would"
+            f"training of object {obj_id} interrupted in epoch {trainer.current_epoch + 1}/"
+            f"{trainer.max_epochs}, step {trainer.global_step} (state saved to {faults.saved}); "
+            f"trainer.resume=auto {again}, which ends as an uninterrupted run would"
         )
     return "finished", ""
 
@@ -384,13 +406,14 @@ def check_inputs(cfg: Config, objects=None) -> None:
     """What can be checked before any file is read or written: the data root, the objects (BOP: in
     models_info.json), the accelerator, and that trainer.out_dir is new, empty or a training output."""
     from cov2pose._files import check_output_dir
-    from cov2pose.engine.device import check_accelerator
+    from cov2pose.engine.device import check_accelerator, check_cpu_devices
 
     if cfg.data.root is None:
         raise ValueError("data.root is not set: pass data.root=/path/to/dataset on the command line")
     if not Path(cfg.data.root).is_dir():
         raise FileNotFoundError(f"data.root={cfg.data.root}: no such directory")
     check_accelerator(cfg.trainer.accelerator)
+    check_cpu_devices(cfg.trainer.accelerator, cfg.trainer.devices)
     check_output_dir(cfg.trainer.out_dir, "train", **_OUT_DIR)
     if cfg.data.kind == "bop":
         from cov2pose.data.bop import load_models_info
@@ -430,6 +453,37 @@ def train(cfg: Config, callbacks: list[pl.Callback] | None = None) -> list[Train
     return results
 
 
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Lightning's checkpoint writer, writing to a temporary file beside the target, synced to disk, then
+    renamed over it: a failed write (a full disk) keeps the previous checkpoint whole. Lightning's own
+    writes a temporary file in the system temp folder and moves it, which across filesystems truncates the
+    target before the new bytes are in."""
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path, storage_options: Any | None = None) -> None:
+        if storage_options is not None:
+            raise TypeError(f"{type(self).__name__}.save_checkpoint: storage_options are not supported")
+        with atomic_path(path) as tmp, open(tmp, "wb") as file:
+            torch.save(checkpoint, file)
+            file.flush()
+            os.fsync(file.fileno())
+
+
+# Lightning's notices that are intended here: the frozen backbone prefix is in eval mode on purpose, and
+# the logger advertisement says nothing about the run
+_EVAL_MODE_WARNING = r"Found \d+ module\(s\) in eval mode at the start of training"
+
+
+class _DropLitLoggerTip(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "try installing [litlogger]" not in record.getMessage()
+
+
+def _quiet_lightning_notices() -> None:
+    rank_zero_log = logging.getLogger("lightning.pytorch.utilities.rank_zero")
+    if not any(isinstance(f, _DropLitLoggerTip) for f in rank_zero_log.filters):
+        rank_zero_log.addFilter(_DropLitLoggerTip())
+
+
 def build_trainer(cfg: Config, run_dir: Path, extra: list[pl.Callback]) -> tuple[pl.Trainer, FaultHandler]:
     """The Lightning Trainer of one object's run (nothing is written yet); a setting Lightning refuses
     (devices, strategy, precision) is a ValueError naming the trainer section."""
@@ -442,8 +496,15 @@ def build_trainer(cfg: Config, run_dir: Path, extra: list[pl.Callback]) -> tuple
         CSVLogger(run_dir / "logs", name="csv"),
     ]
     options = trainer_options(cfg.trainer, cfg.optim.gradient_clip_val)
+    _quiet_lightning_notices()
     try:
-        trainer = pl.Trainer(callbacks=callbacks, logger=loggers, default_root_dir=str(run_dir), **options)
+        trainer = pl.Trainer(
+            callbacks=callbacks,
+            logger=loggers,
+            default_root_dir=str(run_dir),
+            plugins=[AtomicCheckpointIO()],
+            **options,
+        )
     except MisconfigurationException as exc:
         raise ValueError(f"trainer: {exc}") from exc
     return trainer, faults
