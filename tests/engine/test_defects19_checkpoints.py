@@ -213,11 +213,23 @@ def test_issue18_a_version_1_card_loads_with_its_facts_in_place(untrained_checkp
 def test_defect19_17_resume_from_a_safetensors_model_is_refused_before_any_work(
     untrained_checkpoint, tiny_train_argv, one_line_error, tmp_path
 ):
+    import dataclasses
+
+    from cov2pose.engine.checkpoint import save_pose_model
+    from cov2pose.engine.config import load_config
+    from cov2pose.models import build_model
+
     out = tmp_path / "run"
-    cached = ["model.freeze_backbone=true", "data.cache_features=true"]
-    assert main(tiny_train_argv(out, *cached, f"trainer.resume={untrained_checkpoint}")) == 2
+    argv = tiny_train_argv(out, "model.freeze_backbone=true", "data.cache_features=true")
+    cfg = load_config(argv[1], argv[2:])
+    model = build_model(cfg.model.network())  # a model of this very config: the network check passes
+    card = dataclasses.replace(
+        read_card(untrained_checkpoint), training_config=cfg.to_dict(), model_config=model.config.to_dict()
+    )
+    model_file = save_pose_model(tmp_path / "model" / "best.safetensors", model, card)
+    assert main([*argv, f"trainer.resume={model_file}"]) == 2
     err = one_line_error("train")
-    assert str(untrained_checkpoint) in err and "last.ckpt" in err
+    assert str(model_file) in err and "last.ckpt" in err
     assert not out.exists()  # no run folder, no feature cache
 
 
