@@ -201,6 +201,7 @@ def test_issue18_a_version_1_card_loads_with_its_facts_in_place(untrained_checkp
     v1 = {k: v for k, v in card.to_dict().items() if k not in ("version", "training_config", "symmetries")}
     symmetries = {"axis": [0, 0, 1]}
     v1 |= {"config": card.training_config, "model_info": {**card.model_info, "symmetries": symmetries}}
+    v1["legacy_note"] = "a key of an older release"  # read by nothing: left out
     old = untrained_checkpoint.with_name("old.safetensors")
     save_file(load_file(str(untrained_checkpoint)), str(old), metadata={METADATA_KEY: json.dumps(v1)})
     with pytest.warns(UserWarning, match="no SHA-256 digest"):

@@ -107,8 +107,10 @@ def _required(field: dataclasses.Field) -> bool:
 
 
 def _from_version_1(data: Mapping[str, Any]) -> dict[str, Any]:
-    """Version 1 (an untyped dict) as version 2 fields: same facts, two of them moved."""
-    fields = {k: v for k, v in data.items() if k != "config"}
+    """Version 1 (an untyped dict) as version 2 fields: same facts, two of them moved; keys that version 2
+    does not know (written by older releases, read by nothing) are left out."""
+    known = {f.name for f in dataclasses.fields(ModelCard)} | {"format"}
+    fields = {k: v for k, v in data.items() if k in known}
     info = dict(fields.get("model_info") or {})
     fields.update(
         version=CARD_VERSION,

@@ -4,7 +4,7 @@ Run layout (``trainer.out_dir``)::
 
     config.yaml                      the resolved config
     obj_000001/
-        best.safetensors (+ .json)   lowest validation loss: weights + metadata (safe to load)
+        best.safetensors (+ .json)   lowest validation loss: weights + model card (safe to load)
         last.safetensors (+ .json)   the latest validated state
         normalizer.json              translation normaliser of the training split
         checkpoints/last.ckpt        Lightning state at the end of the last epoch: trainer.resume=auto
