@@ -102,6 +102,7 @@ def test_defect19_05_resume_after_sigterm_exports_the_uninterrupted_best(tiny_cf
     steps_per_epoch = 2
     extra = ["trainer.max_epochs=3", "model.freeze_backbone=true", "data.cache_features=true"]
     extra += [f"trainer.limit_train_batches={steps_per_epoch}", "trainer.limit_val_batches=1"]
+    extra += [f"data.cache_dir={tmp_path / 'features'}"]  # the runs share the frozen backbone's features
     [full] = train(tiny_cfg(f"trainer.out_dir={tmp_path / 'full'}", *extra))
     split = tiny_cfg(f"trainer.out_dir={tmp_path / 'split'}", *extra)
     [stopped] = train(split, callbacks=[_ValidationCurve(2 * steps_per_epoch + 1)])
