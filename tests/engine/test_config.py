@@ -1,10 +1,10 @@
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
 import pytest
+from pydantic import ValidationError
 
 from cov2pose.engine.config import (
     CONFIG_DIR,
@@ -80,7 +80,7 @@ def test_overrides_are_parsed_as_yaml():
 
 def test_a_config_cannot_change_after_it_is_built():
     cfg = load_config("lm")
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    with pytest.raises(ValidationError, match="frozen"):
         cfg.trainer.max_epochs = 3
     assert apply_overrides(cfg, ["trainer.max_epochs=3"]).trainer.max_epochs == 3
     assert cfg.trainer.max_epochs == 30
@@ -115,7 +115,7 @@ def test_unknown_key_in_a_yaml_file_is_named(tmp_path):
         ("optim.plateau_factor=2", "optim.plateau_factor=2: expected"),
         ("model.head=spdnet", "model.head='spdnet': expected one of"),
         ("model.freeze_backbone=maybe", "model.freeze_backbone='maybe': expected true or false"),
-        ("synth.scene.elevaton=[0, 90]", "synth.scene: unknown key 'elevaton'; did you mean 'elevation'"),
+        ("synth.scene.elevaton=[0, 90]", "unknown key 'elevaton' in synth.scene; did you mean 'elevation'"),
     ],
 )
 def test_bad_values_are_refused_naming_the_key(override, message):
@@ -134,10 +134,11 @@ def test_unknown_backbone_is_refused_by_name():
         load_config("lm", ["model.backbone=efficientnet_b66"])
 
 
-def test_free_form_scene_settings_accept_new_keys():
+def test_scene_settings_are_set_key_by_key():
     cfg = load_config("demo", ["synth.scene.elevation=[0, 90]", "synth.scene.occluder_size=[0.3, 0.5]"])
-    assert cfg.synth.scene["elevation"] == [0, 90]
-    assert cfg.synth.scene["occluder_size"] == [0.3, 0.5]
+    assert cfg.synth.scene.elevation == (0.0, 90.0)
+    assert cfg.synth.scene.occluder_size == (0.3, 0.5)
+    assert cfg.synth.scene.azimuth == (-45.0, 45.0)  # demo.yaml's, kept
 
 
 def test_network_drops_engine_keys_only():
@@ -193,6 +194,7 @@ def test_a_checkpoint_config_of_cov2pose_0_1_0_still_loads():
         "trainer.max_epochs=13",
         "optim.schedule=plateau",
         "model.trainable_stages=1",
+        "synth.write_depth=true",  # no key in 0.1.0 (its demo code wrote no depth): the default
         "demo.quick=[synth.n_train=800, synth.n_test=100, trainer.max_epochs=12]",
     ]
     expected = load_config("demo", ["data.root=/data/demo/data", "trainer.out_dir=/data/demo/run", *then])
@@ -208,3 +210,43 @@ def _nested_subset(small: dict, large: dict) -> bool:
         and (_nested_subset(value, large[key]) if isinstance(value, dict) else large[key] == value)
         for key, value in small.items()
     )
+
+
+@pytest.mark.parametrize("key", ["limit_train_batches", "limit_val_batches"])
+@pytest.mark.parametrize("value", ["0", "0.0", "-1", "1.5"])
+def test_defect19_10_no_batches_to_train_or_validate_is_refused(key, value):
+    # 0 batches (or a share of 0 or over 1) trained or validated nothing and ended with "best checkpoint None"
+    expected = rf"^config: trainer\.{key}={value}: expected null or an integer >= 1"
+    with pytest.raises(ValueError, match=expected):
+        load_config("demo", [f"trainer.{key}={value}"])
+    for fine in ("1", "0.5", "1.0", "null"):
+        load_config("demo", [f"trainer.{key}={fine}"])
+
+
+BILLION_LAUGHS = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+    f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join([f'*{chr(97 + i)}'] * 9)}]\n" for i in range(8)
+)
+
+
+def test_defect19_19_yaml_aliases_that_expand_beyond_a_bound_are_refused(tmp_path):
+    path = tmp_path / "laughs.yaml"
+    path.write_text(BILLION_LAUGHS)  # ~400 bytes, 9**9 values written out
+    assert len(BILLION_LAUGHS) < 500
+    with pytest.raises(ValueError, match=r"laughs.yaml: its aliases expand to over 10000 values") as info:
+        load_config(path)
+    assert "\n" not in str(info.value)
+    with pytest.raises(ValueError, match=r"override 'name=.*aliases expand to over 10000"):
+        load_config("lm", ["name=" + BILLION_LAUGHS.replace("\n", ", ").join("{}")])
+    (tmp_path / "loop.yaml").write_text("a: &a [1, *a]\n")
+    with pytest.raises(ValueError, match="loop.yaml: an alias refers to a value that holds it"):
+        load_config(tmp_path / "loop.yaml")
+    # a few aliases, as a config might use them, still load
+    (tmp_path / "ok.yaml").write_text("data:\n  test_split: &split train\n  train_splits: [*split]\n")
+    assert load_config(tmp_path / "ok.yaml").data.train_splits == ("train",)
+
+
+def test_a_config_file_that_is_not_utf8_is_refused_naming_the_file(tmp_path):
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes("name: caf\xe9\n".encode("latin-1"))
+    with pytest.raises(ValueError, match=r"^config .*latin1.yaml: not UTF-8 text \(byte 9\)"):
+        load_config(path)

@@ -17,6 +17,7 @@ synth:
   n_test: 300
   width: 320
   height: 240
+  write_depth: false  # training reads RGB only
   occluders: 2
   workers: 2
   rgb_format: jpg

@@ -16,6 +16,7 @@ synth:
   n_test: 200
   width: 256
   height: 192
+  write_depth: false  # training reads RGB only
   occluders: 0
   workers: 2
   scene:  # views: a 90-degree azimuth slice of the upper hemisphere, +-15 degrees about the optical axis

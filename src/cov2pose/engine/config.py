@@ -1,14 +1,15 @@
 """Experiment configs: one typed description, YAML files over its defaults, dotted command-line overrides.
 
 A :class:`Config` has the sections ``data``, ``model``, ``loss``, ``optim``, ``trainer``, ``synth`` and
-``demo`` (plus ``name`` and ``seed``); each section is a frozen dataclass whose defaults are the paper's
-settings (section 5.3, supplementary A) and whose ``__post_init__`` checks its keys. Each YAML in
-``cov2pose/configs`` states what differs from the defaults; ``extends: lmo`` at its top starts from another
-config (a shipped one, or a file beside it). ``key.sub=value`` overrides on the command line are parsed as
-YAML scalars (``trainer.max_epochs=3``, ``model.pool_to=[8,8]``, ``model.weights=null``). Unknown keys are
-errors naming the closest valid one, so a typo never silently falls back to a default.
+``demo`` (plus ``name`` and ``seed``); each section is a frozen pydantic model (:mod:`cov2pose._typed_config`)
+whose defaults are the paper's settings (section 5.3, supplementary A) and whose annotations state what each
+key takes. Each YAML in ``cov2pose/configs`` states what differs from the defaults; ``extends: lmo`` at its
+top starts from another config (a shipped one, or a file beside it). ``key.sub=value`` overrides on the
+command line are parsed as YAML scalars (``trainer.max_epochs=3``, ``model.pool_to=[8,8]``,
+``model.weights=null``). Unknown keys are errors naming the closest valid one, so a typo never silently
+falls back to a default. docs/CONFIG.md lists every key (``python -m cov2pose.engine.config_docs``).
 
-Adding a key: a field with its default in its section, and its check in that section's ``__post_init__``.
+Adding a key: an annotated field with its default and docstring in its section.
 """
 
 from __future__ import annotations
@@ -16,28 +17,24 @@ from __future__ import annotations
 import copy
 import re
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, ClassVar, Literal
 
 import yaml
+from pydantic import AfterValidator, BeforeValidator, Field, Strict, field_validator, model_validator
 
 from cov2pose._typed_config import (
+    Expect,
+    Fraction,
+    Name,
+    Names,
     Section,
-    check_bool,
-    check_choice,
     check_dotted_key,
-    check_int,
-    check_ints,
     check_keys,
-    check_number,
-    check_str,
-    check_strs,
     merge,
-    normalise,
     set_dotted,
-    suggest,
 )
+from cov2pose.data.synthetic.spec import SynthSettings, SynthSpec
 from cov2pose.models.config import ModelConfig
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
@@ -46,254 +43,209 @@ SCHEDULES = ("plateau", "cosine")
 LOSS_KINDS = ("pose", "symmetric", "points")
 # heads whose loss is their own (ablation C trains on the log-tangent space; the Euler variant has no 6D)
 OWN_LOSS_HEADS = ("log_tangent", "euler_spd")
+PositiveInt = Annotated[int, Field(ge=1)]
+NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+OpenFraction = Annotated[float, Field(gt=0.0, lt=1.0)]
 
 
-@dataclass(frozen=True)
-class DataConfig(Section):
-    """Which dataset, object and splits; how the 90/10 split and the loaders are made."""
-
-    kind: str = "bop"  # bop | cambridge | speedplus
-    name: str = "lm"  # BOP dataset name (symmetric-object lists, report layout), or a free label
-    root: str | None = None
-    objects: tuple[int, ...] = (1,)  # one model per object id; Cambridge/SPEED+ use a single pseudo-object
-    train_splits: tuple[str, ...] = ("train",)
-    test_split: str = "test"
-    scene: str | None = None  # Cambridge scene folder
-    targets_only: bool = True  # restrict the test split to test_targets_bop19.json
-    val_fraction: float = 0.1
-    min_visib_fract: float = 0.1
-    max_train_images: int | None = None  # cap for quick runs (after the seeded split)
-    augment: bool = True
-    cache_features: bool = False  # frozen backbone (prefix) only: run it once per image, train on features
-    cache_dir: str | None = None  # where cached features go; null: trainer.out_dir/feature_cache
-    num_workers: int = 0
-    eval_points: int = 2000  # model points used for ADD(-S) during validation (evaluation uses all)
-
-    def __post_init__(self) -> None:
-        check_choice("data.kind", self.kind, DATASET_KINDS)
-        normalise(
-            self,
-            name=check_str("data.name", self.name),
-            root=check_str("data.root", self.root, optional=True),
-            objects=_object_ids(self.objects),
-            train_splits=check_strs(
-                "data.train_splits",
-                self.train_splits,
-                what="a non-empty list of splits to train on (e.g. [train_pbr])",
-            ),
-            test_split=check_str("data.test_split", self.test_split),
-            scene=check_str("data.scene", self.scene, optional=True),
-            cache_dir=check_str("data.cache_dir", self.cache_dir, optional=True),
-            val_fraction=check_number(
-                "data.val_fraction", self.val_fraction, 0.0, 1.0, open_low=True, open_high=True
-            ),
-            min_visib_fract=check_number("data.min_visib_fract", self.min_visib_fract, 0.0, 1.0),
-        )
-        for key in ("targets_only", "augment", "cache_features"):
-            check_bool(f"data.{key}", getattr(self, key))
-        check_int("data.max_train_images", self.max_train_images, 1, optional=True)
-        check_int("data.num_workers", self.num_workers, 0)
-        check_int("data.eval_points", self.eval_points, 1)
-
-
-def _object_ids(objects: Any) -> tuple[int, ...]:
-    if isinstance(objects, int) and not isinstance(objects, bool):
-        objects = [objects]
-    if not isinstance(objects, (list, tuple)) or not objects:
-        raise ValueError(
-            f"data.objects={objects!r}: expected a non-empty list of object ids (one model each)"
-        )
-    ids = check_ints("data.objects", objects, minimum=0, what="object ids, non-negative integers")
+def _no_repeats(ids: tuple[int, ...]) -> tuple[int, ...]:
     if len(set(ids)) != len(ids):
-        raise ValueError(f"data.objects={objects!r}: repeated object id")
+        raise ValueError("repeated object id")
     return ids
 
 
-@dataclass(frozen=True)
+ObjectIds = Annotated[
+    tuple[Annotated[int, Field(ge=0)], ...],
+    Strict(False),
+    Field(min_length=1),
+    BeforeValidator(lambda v: [v] if isinstance(v, int) and not isinstance(v, bool) else v),
+    AfterValidator(_no_repeats),
+    Expect("a non-empty list of object ids (one model each), non-negative integers"),
+]
+
+
+class DataConfig(Section):
+    """Which dataset, object and splits; how the 90/10 split and the loaders are made."""
+
+    prefix: ClassVar[str] = "data"
+
+    kind: Literal["bop", "cambridge", "speedplus"] = "bop"
+    name: Name = "lm"
+    """BOP dataset name (symmetric-object lists, report layout), or a free label."""
+    root: Name | None = None
+    """The dataset folder."""
+    objects: ObjectIds = (1,)
+    """One model per object id; Cambridge/SPEED+ use a single pseudo-object."""
+    train_splits: Annotated[
+        Names, Field(min_length=1), Expect("a non-empty list of splits to train on (e.g. [train_pbr])")
+    ] = ("train",)
+    test_split: Name = "test"
+    scene: Name | None = None
+    """Cambridge scene folder."""
+    targets_only: bool = True
+    """Restrict the test split to test_targets_bop19.json."""
+    val_fraction: OpenFraction = 0.1
+    """Share of the training images held out for validation (a seeded split)."""
+    min_visib_fract: Fraction = 0.1
+    """Training instances less visible than this are skipped."""
+    max_train_images: PositiveInt | None = None
+    """Cap for quick runs (after the seeded split)."""
+    augment: bool = True
+    """Photometric augmentation of the training images."""
+    cache_features: bool = False
+    """Frozen backbone (prefix) only: run it once per image, train on features."""
+    cache_dir: Name | None = None
+    """Where cached features go; null: trainer.out_dir/feature_cache."""
+    num_workers: Annotated[int, Field(ge=0)] = 0
+    eval_points: PositiveInt = 2000
+    """Model points used for ADD(-S) during validation (evaluation uses all)."""
+
+
 class ModelSection(ModelConfig):
     """The ``model`` section: the network (:class:`~cov2pose.models.ModelConfig`) and one engine option."""
 
-    # train only the last k backbone stages (EfficientNet-style timm backbones); None: the whole backbone
-    # trains (or none, with freeze_backbone)
-    trainable_stages: int | None = None
+    trainable_stages: Annotated[int, Field(ge=0)] | None = None
+    """Train only the last k backbone stages (EfficientNet-style timm backbones); null: the whole backbone
+    trains (or none, with freeze_backbone)."""
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        check_int("model.trainable_stages", self.trainable_stages, 0, optional=True)
+    @model_validator(mode="after")
+    def _stages_or_frozen(self) -> ModelSection:
         if self.trainable_stages is not None and self.freeze_backbone:
             raise ValueError(
                 "model.trainable_stages and model.freeze_backbone=true contradict each other; set one"
             )
+        return self
 
     def network(self) -> ModelConfig:
         """What ``cov2pose.models.build_model`` takes: this section without the engine's option."""
-        return ModelConfig(**{name: getattr(self, name) for name in ModelConfig.__dataclass_fields__})
+        return ModelConfig(**{name: getattr(self, name) for name in ModelConfig.model_fields})
 
 
-@dataclass(frozen=True)
 class LossConfig(Section):
-    """What the network is trained on. ``kind``: "pose" (eq. 10, or the head's own loss: ablation C, the
-    Euler variant), "symmetric" (eq. 10 with the rotation error taken up to the object's symmetries from
-    ``models_info.json``, GDR-Net style: the symmetry pilot) or "points" (ADD-S-style point matching over
-    the model points, over the diameter: the pilot's other loss; ADD for an object without symmetries)."""
+    """What the network is trained on."""
 
-    kind: str = "pose"
-    weight: float = 1e-3  # lambda of the orthonormality regulariser (eq. 10)
+    prefix: ClassVar[str] = "loss"
 
-    def __post_init__(self) -> None:
-        check_choice("loss.kind", self.kind, LOSS_KINDS)
-        normalise(self, weight=check_number("loss.weight", self.weight, 0.0))
+    kind: Literal["pose", "symmetric", "points"] = "pose"
+    """"pose" (eq. 10, or the head's own loss: ablation C, the Euler variant), "symmetric" (eq. 10 with the
+    rotation error taken up to the object's symmetries from models_info.json, GDR-Net style: the symmetry
+    pilot) or "points" (ADD-S-style point matching over the model points, over the diameter: the pilot's
+    other loss; ADD for an object without symmetries)."""
+    weight: NonNegative = 1e-3
+    """Lambda of the orthonormality regulariser (eq. 10)."""
 
 
-@dataclass(frozen=True)
 class OptimConfig(Section):
-    """MixedOptimizer (Adam for Euclidean, Riemannian steps for Stiefel weights) and the plateau schedule."""
+    """MixedOptimizer (Adam for Euclidean, Riemannian steps for Stiefel weights) and the schedule."""
 
-    lr: float = 1e-4  # Adam, Euclidean parameters
-    stiefel_lr: float = 1e-2  # Riemannian step + QR retraction, BiMap weights
-    weight_decay: float = 0.0
-    # "plateau": ReduceLROnPlateau on the validation loss (the paper); "cosine": a linear warm-up over
-    # warmup_fraction of the steps, then a cosine decay to zero by the last step (decays in any budget)
-    schedule: str = "plateau"
-    plateau_factor: float = 0.5
-    plateau_patience: int = 4
-    warmup_fraction: float = 0.03
-    gradient_clip_val: float | None = None
+    prefix: ClassVar[str] = "optim"
 
-    def __post_init__(self) -> None:
-        normalise(
-            self,
-            lr=check_number("optim.lr", self.lr, 0.0),
-            stiefel_lr=check_number("optim.stiefel_lr", self.stiefel_lr, 0.0),
-            weight_decay=check_number("optim.weight_decay", self.weight_decay, 0.0),
-            plateau_factor=check_number(
-                "optim.plateau_factor", self.plateau_factor, 0.0, 1.0, open_low=True, open_high=True
-            ),
-            warmup_fraction=check_number(
-                "optim.warmup_fraction", self.warmup_fraction, 0.0, 1.0, open_high=True
-            ),
-            gradient_clip_val=check_number(
-                "optim.gradient_clip_val", self.gradient_clip_val, 0.0, open_low=True, optional=True
-            ),
-        )
-        check_int("optim.plateau_patience", self.plateau_patience, 0)
-        check_choice("optim.schedule", self.schedule, SCHEDULES)
+    lr: NonNegative = 1e-4
+    """Adam, Euclidean parameters."""
+    stiefel_lr: NonNegative = 1e-2
+    """Riemannian step + QR retraction, BiMap weights."""
+    weight_decay: NonNegative = 0.0
+    schedule: Literal["plateau", "cosine"] = "plateau"
+    """"plateau": ReduceLROnPlateau on the validation loss (the paper); "cosine": a linear warm-up over
+    warmup_fraction of the steps, then a cosine decay to zero by the last step (decays in any budget)."""
+    plateau_factor: OpenFraction = 0.5
+    """The plateau schedule's factor."""
+    plateau_patience: Annotated[int, Field(ge=0)] = 4
+    """The plateau schedule's patience, in epochs."""
+    warmup_fraction: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.03
+    """The cosine schedule's warm-up, a share of the steps."""
+    gradient_clip_val: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = None
 
 
-@dataclass(frozen=True)
+# Lightning reads an int as a number of batches and a float as a share of them; 0 of either trains or
+# validates nothing, and the run would end with no best checkpoint (issue 19, defect 10)
+BatchLimit = Annotated[
+    Annotated[int, Field(ge=1)] | Annotated[float, Field(gt=0.0, le=1.0)],
+    Expect("an integer >= 1 (batches) or a number in (0, 1] (a share of the batches)"),
+]
+
+
 class TrainerConfig(Section):
     """The Lightning Trainer and the run folder."""
 
-    out_dir: str = "runs/cov2pose"
-    max_epochs: int = 30
-    max_steps: int = -1
-    batch_size: int = 8
-    accelerator: str = "auto"
-    devices: int | str = 1  # a count, "auto" or -1 (all)
-    num_nodes: int = 1
-    strategy: str = "auto"
-    precision: str | int = "32-true"  # e.g. "16-mixed" / "bf16-mixed" on a GPU; the SPD head keeps head_dtype
+    prefix: ClassVar[str] = "trainer"
+
+    out_dir: Name = "runs/cov2pose"
+    """The run folder (one subfolder per object)."""
+    max_epochs: PositiveInt = 30
+    max_steps: Annotated[int, Field(ge=-1), Expect("-1 (no limit) or an integer >= 1")] = -1
+    batch_size: PositiveInt = 8
+    accelerator: Name = "auto"
+    devices: Annotated[int | Name, Expect("a count >= 1, 'auto' or -1 (all)")] = 1
+    """A count, "auto" or -1 (all)."""
+    num_nodes: PositiveInt = 1
+    strategy: Name = "auto"
+    precision: str | int = "32-true"
+    """E.g. "16-mixed" / "bf16-mixed" on a GPU; the SPD head keeps head_dtype."""
     deterministic: bool = True
-    log_every_n_steps: int = 10
-    limit_train_batches: int | float | None = None
-    limit_val_batches: int | float | None = None
+    log_every_n_steps: PositiveInt = 10
+    limit_train_batches: BatchLimit | None = None
+    """Train on this many batches per epoch (an integer) or this share of them (a float); null: all."""
+    limit_val_batches: BatchLimit | None = None
+    """Validate on this many batches (an integer) or this share of them (a float); null: all."""
     progress_bar: bool = True
-    resume: str | None = None  # null | "auto" (this run's last.ckpt) | path to a .ckpt
+    resume: Annotated[Name | None, BeforeValidator(lambda v: None if v in (False, "") else v)] = None
+    """null | "auto" (this run's last.ckpt) | path to a .ckpt."""
 
-    def __post_init__(self) -> None:
-        for key in ("max_epochs", "batch_size", "num_nodes", "log_every_n_steps"):
-            check_int(f"trainer.{key}", getattr(self, key), 1)
-        if self.devices not in ("auto", -1):
-            check_int("trainer.devices", self.devices, 1)
-        if self.max_steps != -1:
-            check_int("trainer.max_steps", self.max_steps, 1)
-        for key in ("limit_train_batches", "limit_val_batches"):
-            check_number(f"trainer.{key}", getattr(self, key), 0.0, optional=True)
-        for key in ("deterministic", "progress_bar"):
-            check_bool(f"trainer.{key}", getattr(self, key))
-        resume = None if self.resume in (None, False, "") else self.resume
-        normalise(
-            self,
-            out_dir=check_str("trainer.out_dir", self.out_dir),
-            accelerator=check_str("trainer.accelerator", self.accelerator),
-            strategy=check_str("trainer.strategy", self.strategy),
-            resume=check_str("trainer.resume", resume, optional=True),
-        )
+    @field_validator("max_steps")
+    @classmethod
+    def _no_zero_steps(cls, steps: int) -> int:
+        if steps == 0:
+            raise ValueError("expected -1 (no limit) or an integer >= 1")
+        return steps
+
+    @field_validator("devices")
+    @classmethod
+    def _device_count(cls, devices: int | str) -> int | str:
+        if devices not in ("auto", -1) and (not isinstance(devices, int) or devices < 1):
+            raise ValueError("expected a count >= 1, 'auto' or -1 (all)")
+        return devices
 
 
-@dataclass(frozen=True)
-class SynthConfig(Section):
-    """The synthetic dataset ``cov2pose demo`` renders (see ``cov2pose.data.synthetic.SynthSpec``)."""
+class SynthConfig(SynthSettings):
+    """The synthetic dataset ``cov2pose demo`` renders (:class:`~cov2pose.data.synthetic.SynthSpec`'s
+    settings; the seed is the config's ``seed``) and how many processes render it."""
 
-    objects: tuple[str, ...] | None = None  # catalogue object names; None: the generator's default set
-    meshes: tuple[str, ...] = ()  # mesh files of your own objects (obj ids follow the catalogue objects)
-    symmetries: dict[str, str] = field(default_factory=dict)  # name -> "none", "continuous:z", ...
-    rgb_format: str = "png"  # png | jpg
-    n_train: int = 500
-    n_test: int = 100
-    width: int = 640
-    height: int = 480
-    occluders: int = 2
-    workers: int = 1
-    scene: dict[str, Any] = field(default_factory=dict)  # SceneConfig fields: elevation, inplane, ...
+    workers: PositiveInt = 1
+    """Parallel rendering processes; the files are the same for any number."""
 
-    def __post_init__(self) -> None:
-        from cov2pose.data.synthetic.layout import SceneConfig
-
-        for key, minimum in (("n_train", 0), ("n_test", 0), ("width", 1), ("height", 1), ("occluders", 0)):
-            check_int(f"synth.{key}", getattr(self, key), minimum)
-        check_int("synth.workers", self.workers, 1)
-        objects = (
-            None if self.objects is None else check_strs("synth.objects", self.objects, allow_empty=True)
-        )
-        meshes = check_strs("synth.meshes", self.meshes, allow_empty=True)
-        check_choice("synth.rgb_format", self.rgb_format, ("png", "jpg"))
-        if not isinstance(self.symmetries, Mapping) or not all(
-            isinstance(k, str) and isinstance(v, str) for k, v in self.symmetries.items()
-        ):
-            raise ValueError(
-                f"synth.symmetries={self.symmetries!r}: expected a mapping of object name -> statement"
-            )
-        if not isinstance(self.scene, Mapping):
-            raise ValueError(f"synth.scene={self.scene!r}: expected a mapping of SceneConfig settings")
-        known = SceneConfig.__dataclass_fields__
-        for key in self.scene:
-            if key not in known:
-                raise ValueError(f"synth.scene: unknown key {key!r}{suggest(key, known)}")
-        SceneConfig(**self.scene)  # checks the values
-        normalise(
-            self, objects=objects, meshes=meshes, symmetries=dict(self.symmetries), scene=dict(self.scene)
-        )
+    def spec(self, seed: int) -> SynthSpec:
+        """The dataset these settings and ``seed`` describe."""
+        settings = {name: getattr(self, name) for name in SynthSettings.model_fields}
+        return SynthSpec(**settings, seed=seed)
 
 
-@dataclass(frozen=True)
 class DemoConfig(Section):
-    quick: tuple[str, ...] = ()  # overrides applied by `cov2pose demo --quick`
+    prefix: ClassVar[str] = "demo"
 
-    def __post_init__(self) -> None:
-        quick = tuple(self.quick) if isinstance(self.quick, (list, tuple)) else self.quick
-        if not isinstance(quick, tuple) or not all(isinstance(q, str) and "=" in q for q in quick):
-            raise ValueError(f"demo.quick={self.quick!r}: expected a list of KEY=VALUE overrides")
-        normalise(self, quick=quick)
+    quick: Annotated[
+        tuple[Annotated[str, Field(pattern="=")], ...],
+        Strict(False),
+        Expect("a list of KEY=VALUE overrides"),
+    ] = ()
+    """Overrides applied by `cov2pose demo --quick` (and `cov2pose benchmark --quick`)."""
 
 
-@dataclass(frozen=True)
 class Config(Section):
     """A whole experiment; ``load_config`` reads one, ``to_dict`` writes it back."""
 
-    name: str = "cov2pose"
-    seed: int = 0
-    data: DataConfig = field(default_factory=DataConfig)
-    model: ModelSection = field(default_factory=ModelSection)
-    loss: LossConfig = field(default_factory=LossConfig)
-    optim: OptimConfig = field(default_factory=OptimConfig)
-    trainer: TrainerConfig = field(default_factory=TrainerConfig)
-    synth: SynthConfig = field(default_factory=SynthConfig)
-    demo: DemoConfig = field(default_factory=DemoConfig)
+    name: Name = "cov2pose"
+    seed: Annotated[int, Field(ge=0)] = 0
+    data: DataConfig = DataConfig()
+    model: ModelSection = ModelSection()
+    loss: LossConfig = LossConfig()
+    optim: OptimConfig = OptimConfig()
+    trainer: TrainerConfig = TrainerConfig()
+    synth: SynthConfig = SynthConfig()
+    demo: DemoConfig = DemoConfig()
 
-    def __post_init__(self) -> None:
-        check_str("name", self.name)
-        check_int("seed", self.seed, 0)
+    @model_validator(mode="after")
+    def _sections_agree(self) -> Config:
         if (
             self.data.cache_features
             and not self.model.freeze_backbone
@@ -310,6 +262,7 @@ class Config(Section):
             )
         if self.loss.kind != "pose" and self.data.kind != "bop":
             raise ValueError(f"loss.kind={self.loss.kind!r} needs object models (data.kind=bop)")
+        return self
 
 
 # ---------------------------------------------------------------- files and overrides
@@ -338,9 +291,13 @@ def resolve_config_path(path_or_name: str | Path, folder: Path | None = None) ->
 def read_config_file(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     """A YAML config as a nested dict, its ``extends`` (and theirs) merged under it; keys are checked."""
     try:
-        loaded = _coerce(yaml.safe_load(path.read_text()) or {})
+        loaded = _coerce(load_yaml(path.read_bytes().decode("utf-8")) or {})
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"config {path}: not UTF-8 text (byte {exc.start}); save it as UTF-8") from None
     except yaml.YAMLError as exc:
-        raise ValueError(f"config {path}: not valid YAML: {exc}") from exc
+        raise ValueError(f"config {path}: not valid YAML: {_first_line(exc)}") from None
+    except ValueError as exc:  # refused by the loader
+        raise ValueError(f"config {path}: {exc}") from None
     if not isinstance(loaded, Mapping):
         raise ValueError(f"config {path}: expected a mapping of sections at the top level")
     loaded = dict(loaded)
@@ -354,6 +311,48 @@ def read_config_file(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]
     if parent_path in _seen or parent_path == path.resolve():
         raise ValueError(f"config {path}: extends {parent!r} in a circle ({' -> '.join(map(str, _seen))})")
     return merge(read_config_file(parent_path, (*_seen, path.resolve())), loaded)
+
+
+# A config has a few hundred values; aliases that expand to more are a "billion laughs" (issue 19, defect
+# 19), which every walk over the loaded values (merge, overrides, validation) would expand in memory.
+MAX_YAML_VALUES = 10_000
+
+
+class _BoundedLoader(yaml.SafeLoader):
+    """PyYAML's safe loader that refuses a document whose aliases expand to over MAX_YAML_VALUES values."""
+
+    def compose_document(self) -> yaml.Node:
+        node = super().compose_document()
+        _expanded_size(node, {}, set())
+        return node
+
+
+def _expanded_size(node: yaml.Node, sizes: dict[int, int], open_nodes: set[int]) -> int:
+    """The number of values ``node`` stands for once every alias is written out (memoised by node)."""
+    if id(node) in sizes:
+        return sizes[id(node)]
+    if id(node) in open_nodes:
+        raise ValueError("an alias refers to a value that holds it (a recursive alias)")
+    open_nodes.add(id(node))
+    if isinstance(node, yaml.MappingNode):
+        children = [child for pair in node.value for child in pair]
+    else:
+        children = node.value if isinstance(node, yaml.SequenceNode) else []
+    size = 1 + sum(_expanded_size(child, sizes, open_nodes) for child in children)
+    if size > MAX_YAML_VALUES:
+        raise ValueError(f"its aliases expand to over {MAX_YAML_VALUES} values; write the values out")
+    open_nodes.discard(id(node))
+    sizes[id(node)] = size
+    return size
+
+
+def load_yaml(text: str) -> Any:
+    """``yaml.safe_load`` with alias expansion bounded (ValueError beyond MAX_YAML_VALUES values)."""
+    return yaml.load(text, Loader=_BoundedLoader)  # noqa: S506 (a SafeLoader)
+
+
+def _first_line(exc: Exception) -> str:
+    return " ".join(str(exc).split())
 
 
 def load_config(path_or_name: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
@@ -374,9 +373,9 @@ def _with_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str,
             raise ValueError(f"override {item!r}: expected KEY=VALUE, e.g. trainer.max_epochs=3")
         dotted, raw = item.split("=", 1)
         try:
-            value = _coerce(yaml.safe_load(raw)) if raw.strip() else None
-        except yaml.YAMLError as exc:
-            raise ValueError(f"override {item!r}: value is not valid YAML: {exc}") from exc
+            value = _coerce(load_yaml(raw)) if raw.strip() else None
+        except (yaml.YAMLError, ValueError) as exc:
+            raise ValueError(f"override {item!r}: value is not valid YAML: {_first_line(exc)}") from None
         keys = dotted.strip().split(".")
         problem = check_dotted_key(Config, keys)
         if problem:

@@ -43,15 +43,15 @@ def prepare_out_dir(out: Path, marker: str, command: str, clear: Sequence[str]) 
 def synthesise_once(cfg: Config, data_dir: Path, progress: bool) -> bool:
     """Render the config's synthetic dataset unless ``data_dir`` holds one made with the same settings
     (a stamp file of the synth section and seed); True if rendered."""
-    from cov2pose.data.synthetic import SynthSpec, generate_dataset
+    from cov2pose.data.synthetic import generate_dataset
 
     settings = {**cfg.synth.to_dict(), "seed": cfg.seed}
     stamp = data_dir / "demo_synth.json"
     if stamp.is_file() and json.loads(stamp.read_text()) == settings:
         return False
-    spec_fields = {k: v for k, v in settings.items() if k != "workers"}  # the synth section, as the spec
-    spec = SynthSpec(**spec_fields, write_depth=False)
-    generate_dataset(data_dir, spec, workers=cfg.synth.workers, overwrite=True, progress=progress)
+    generate_dataset(
+        data_dir, cfg.synth.spec(cfg.seed), workers=cfg.synth.workers, overwrite=True, progress=progress
+    )
     stamp.write_text(json.dumps(settings, indent=2) + "\n")
     return True
 

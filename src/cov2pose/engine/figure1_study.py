@@ -28,12 +28,11 @@ def _render(cfg: Config, root: Path, background: str, images: int, progress: boo
     from cov2pose.engine.demo import synthesise_once
 
     first = (cfg.synth.objects or ["duck"])[0]
-    scene = {**cfg.synth.scene, "background": background}
     overrides = [
         f"synth.objects=[{first}]",
         f"synth.n_train={images}",
         "synth.n_test=0",
-        f"synth.scene={scene}",
+        f"synth.scene.background={background}",
     ]
     synthesise_once(apply_overrides(cfg, overrides), root, progress)
     return root

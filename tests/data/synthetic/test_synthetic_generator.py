@@ -86,7 +86,7 @@ def test_output_path_that_is_a_file_is_refused(tmp_path):
         (dict(occluders=-1), ValueError, "occluders"),
         (dict(rgb_format="bmp"), ValueError, "rgb_format"),
         (dict(scene={"apparent_size": (0.5, 0.2)}), ValueError, "apparent_size"),
-        (dict(scene={"colour": 1}), ValueError, "unknown scene settings"),
+        (dict(scene={"colour": 1}), ValueError, "unknown key 'synth.scene.colour'"),
     ],
 )
 def test_bad_arguments_are_refused_before_anything_is_written(tmp_path, kwargs, error, match):

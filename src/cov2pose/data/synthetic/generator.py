@@ -8,7 +8,6 @@ with sensor noise and blur. Image ``im_id`` of scene ``scene_id`` of a split is 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import multiprocessing as mp
@@ -107,7 +106,7 @@ class SceneRenderer:
         from cov2pose.render import Renderer
 
         self.objects, self.width, self.height = objects, spec.width, spec.height
-        self.K, self.config, self.seed = spec.K, spec.scene, spec.seed
+        self.K, self.config, self.seed = spec.intrinsics(), spec.scene, spec.seed
         self.rgb_format, self.write_depth = spec.rgb_format, spec.write_depth
         self.renderer = Renderer(spec.width, spec.height, near=NEAR_MM, far=FAR_MM)
         for i, model in enumerate(objects):
@@ -355,7 +354,7 @@ def _write_models_and_camera(out_dir: Path, models: list[ObjectModel], spec: Syn
     from cov2pose.data.synthetic.bop_writer import dump_json, write_models
 
     write_models(out_dir, models)
-    K = spec.K
+    K = spec.intrinsics()
     fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
     camera = {
         "cx": cx,
@@ -419,12 +418,12 @@ def _write_summary(out_dir: Path, models: list[ObjectModel], spec: SynthSpec, ta
         "seed": spec.seed,
         "width": spec.width,
         "height": spec.height,
-        "cam_K": [float(x) for x in spec.K.reshape(9)],
+        "cam_K": [float(x) for x in spec.intrinsics().reshape(9)],
         "n_train": spec.n_train,
         "n_test": spec.n_test,
         "images_per_scene": spec.images_per_scene,
         "objects": [{"obj_id": i, "name": m.name, "source": m.source} for i, m in enumerate(models, start=1)],
-        "scene": dataclasses.asdict(spec.scene),
+        "scene": spec.scene.to_dict(),
     }
     dump_json(out_dir / "dataset_info.json", info, one_line_entries=False)
 

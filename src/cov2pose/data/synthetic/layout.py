@@ -6,67 +6,77 @@ as a fraction of the image's shorter side, so a layout suits any image size and 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
+from pydantic import AfterValidator, Field, Strict
 from scipy.spatial.transform import Rotation
 
+from cov2pose._typed_config import Expect, Fraction, Number, Section
 
-@dataclass
-class SceneConfig:
-    """What a scene may look like. Angles in degrees; ranges are (low, high), sampled uniformly.
 
-    elevation/azimuth: where the camera sits on the object's view sphere (elevation from the object's
-    x-y plane towards +z; (-90, 90) is the full sphere, e.g. (0, 90) the upper hemisphere as in LINEMOD);
-    inplane: rotation about the viewing ray. apparent_size: projected bounding-sphere diameter over
-    min(width, height). max_target_overlap: how much two targets' projected discs may overlap (fraction
-    of the sum of their radii). occluders: distractor objects per image; each is placed in front of a
-    random target with apparent size occluder_size times that target's and its centre occluder_offset
-    target radii from the target's centre. min_visib_fract: occluders are re-drawn (and finally dropped)
-    while a target is less visible than this. noise_std: Gaussian sensor noise (of 255); blur_prob,
-    blur_sigma: Gaussian blur in pixels; ambient, diffuse: light intensities; light_elevation: angle of
-    the light above the viewing direction. background: "random" (a new one per image) or "fixed" (one
-    background behind every image: the fixed-background setting of the Figure 1 study).
-    """
+def _ordered(pair: tuple[float, float]) -> tuple[float, float]:
+    if pair[0] > pair[1]:
+        raise ValueError("expected a (low, high) range, low <= high")
+    return pair
 
-    elevation: tuple[float, float] = (-90.0, 90.0)
-    azimuth: tuple[float, float] = (0.0, 360.0)
-    inplane: tuple[float, float] = (-180.0, 180.0)
-    apparent_size: tuple[float, float] = (0.3, 0.55)
-    max_target_overlap: float = 0.25
-    occluders: int = 2
-    occluder_size: tuple[float, float] = (0.35, 0.7)
-    occluder_offset: tuple[float, float] = (0.6, 1.2)
-    min_visib_fract: float = 0.3
-    noise_std: tuple[float, float] = (0.0, 6.0)
-    blur_prob: float = 0.3
-    blur_sigma: tuple[float, float] = (0.3, 1.0)
-    ambient: tuple[float, float] = (0.25, 0.6)
-    diffuse: tuple[float, float] = (0.4, 0.9)
-    light_elevation: tuple[float, float] = (0.0, 70.0)
-    background: str = "random"  # "random": a new background per image; "fixed": one for every image
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, (tuple, list)):
-                value = tuple(float(v) for v in value)
-                if len(value) != 2 or not all(np.isfinite(value)) or value[0] > value[1]:
-                    raise ValueError(f"scene setting {f.name} must be a (low, high) range, got {value}")
-                setattr(self, f.name, value)
-        if not -90 <= self.elevation[0] <= self.elevation[1] <= 90:
-            raise ValueError(f"elevation must lie in [-90, 90] degrees, got {self.elevation}")
-        if not 0 < self.apparent_size[0] <= self.apparent_size[1] <= 1:
-            raise ValueError(f"apparent_size must lie in (0, 1], got {self.apparent_size}")
-        if isinstance(self.occluders, bool) or int(self.occluders) != self.occluders or self.occluders < 0:
-            raise ValueError(f"occluders must be a non-negative integer, got {self.occluders!r}")
-        self.occluders = int(self.occluders)
-        if not 0 <= self.max_target_overlap < 1:
-            raise ValueError(f"max_target_overlap must lie in [0, 1), got {self.max_target_overlap}")
-        if not 0 <= self.min_visib_fract <= 1 or not 0 <= self.blur_prob <= 1:
-            raise ValueError("min_visib_fract and blur_prob must lie in [0, 1]")
-        if self.background not in ("random", "fixed"):
-            raise ValueError(f"background must be 'random' or 'fixed', got {self.background!r}")
+def _within(low: float, high: float, open_low: bool = False) -> Callable[[tuple], tuple]:
+    def check(pair: tuple[float, float]) -> tuple[float, float]:
+        if not (low < pair[0] if open_low else low <= pair[0]) or pair[1] > high:
+            raise ValueError(f"expected a range within {'(' if open_low else '['}{low:g}, {high:g}]")
+        return pair
+
+    return check
+
+
+Range = Annotated[
+    tuple[Number, Number], Strict(False), AfterValidator(_ordered), Expect("a (low, high) range, low <= high")
+]
+
+
+class SceneConfig(Section):
+    """What a scene may look like (the ``synth.scene`` settings). Angles in degrees; ranges are (low, high),
+    sampled uniformly."""
+
+    prefix: ClassVar[str] = "synth.scene"
+
+    elevation: Annotated[Range, AfterValidator(_within(-90.0, 90.0))] = (-90.0, 90.0)
+    """Where the camera sits on the object's view sphere, from the object's x-y plane towards +z:
+    (-90, 90) is the full sphere, (0, 90) the upper hemisphere as in LINEMOD."""
+    azimuth: Range = (0.0, 360.0)
+    """The camera's angle about the object's z axis."""
+    inplane: Range = (-180.0, 180.0)
+    """Rotation about the viewing ray."""
+    apparent_size: Annotated[Range, AfterValidator(_within(0.0, 1.0, open_low=True))] = (0.3, 0.55)
+    """Projected bounding-sphere diameter over min(width, height), in (0, 1]."""
+    max_target_overlap: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.25
+    """How much two targets' projected discs may overlap (fraction of the sum of their radii)."""
+    occluders: Annotated[int, Field(ge=0)] = 2
+    """Distractor objects per image, each placed in front of a random target."""
+    occluder_size: Range = (0.35, 0.7)
+    """An occluder's apparent size over its target's."""
+    occluder_offset: Range = (0.6, 1.2)
+    """An occluder's centre from its target's centre, in target radii."""
+    min_visib_fract: Fraction = 0.3
+    """Occluders are re-drawn (and finally dropped) while a target is less visible than this."""
+    noise_std: Range = (0.0, 6.0)
+    """Gaussian sensor noise (of 255)."""
+    blur_prob: Fraction = 0.3
+    """Probability of a Gaussian blur."""
+    blur_sigma: Range = (0.3, 1.0)
+    """The blur's sigma in pixels."""
+    ambient: Range = (0.25, 0.6)
+    """Ambient light intensity."""
+    diffuse: Range = (0.4, 0.9)
+    """Diffuse light intensity."""
+    light_elevation: Range = (0.0, 70.0)
+    """Angle of the light above the viewing direction."""
+    background: Literal["random", "fixed"] = "random"
+    """"random": a new background per image; "fixed": one background behind every image (the
+    fixed-background setting of the Figure 1 study)."""
 
 
 @dataclass
