@@ -22,6 +22,7 @@ from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 import annotated_types as at
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError
+from pydantic.fields import FieldInfo
 
 S = TypeVar("S", bound="Section")
 
@@ -163,7 +164,8 @@ def describe(annotation: Any, metadata: Sequence[Any] = ()) -> str:
     """What a field of type ``annotation`` (with pydantic ``metadata``) takes, in words."""
     if typing.get_origin(annotation) is Annotated:
         base, *extra = typing.get_args(annotation)
-        return describe(base, (*metadata, *extra))
+        flat = [m for item in extra for m in (item.metadata if isinstance(item, FieldInfo) else [item])]
+        return describe(base, (*metadata, *flat))
     for item in metadata:
         if isinstance(item, Expect):
             return item.text

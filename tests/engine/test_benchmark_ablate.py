@@ -24,9 +24,9 @@ def test_benchmark_config_is_lm_like_with_three_kinds_of_object():
     cfg = load_config("benchmark")
     scene = cfg.synth.scene
     assert cfg.synth.objects == ("duck", "cup", "bunny_plain") and cfg.data.objects == (1, 2, 3)
-    assert tuple(scene["elevation"]) == (0.0, 90.0) and tuple(scene["azimuth"]) == (0.0, 360.0)
-    assert scene["inplane"][0] <= -45.0 and scene["inplane"][1] >= 45.0
-    assert scene["min_visib_fract"] <= 0.3 and cfg.synth.occluders >= 1
+    assert scene.elevation == (0.0, 90.0) and scene.azimuth == (0.0, 360.0)
+    assert scene.inplane[0] <= -45.0 and scene.inplane[1] >= 45.0
+    assert scene.min_visib_fract <= 0.3 and cfg.synth.occluders >= 1
     assert cfg.optim.schedule == "cosine" and cfg.loss.kind == "symmetric"
 
 

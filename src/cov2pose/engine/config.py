@@ -70,6 +70,7 @@ class DataConfig(Section):
     prefix: ClassVar[str] = "data"
 
     kind: Literal["bop", "cambridge", "speedplus"] = "bop"
+    """The dataset's layout: a BOP dataset, Cambridge Landmarks or SPEED+."""
     name: Name = "lm"
     """BOP dataset name (symmetric-object lists, report layout), or a free label."""
     root: Name | None = None
@@ -235,7 +236,9 @@ class Config(Section):
     """A whole experiment; ``load_config`` reads one, ``to_dict`` writes it back."""
 
     name: Name = "cov2pose"
+    """The experiment's name."""
     seed: Annotated[int, Field(ge=0)] = 0
+    """Seeds the split, the initial weights, the training order and the synthetic dataset."""
     data: DataConfig = DataConfig()
     model: ModelSection = ModelSection()
     loss: LossConfig = LossConfig()

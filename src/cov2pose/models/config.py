@@ -46,6 +46,7 @@ class ModelConfig(Section):
     pool_to: Annotated[Pair, Expect("[h, w], positive integers")] | None = None
     """(h, w): average-pool the feature map before the covariance."""
     reeig_eps: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1e-4
+    """ReEig's threshold: eigenvalues below it are raised to it."""
     reeig: bool = True
     """false: the SPD heads without ReEig (a plain BiMap stack; an ablation control)."""
     head_dtype: Literal["float32", "float64"] = "float64"
