@@ -8,6 +8,7 @@ from pydantic import ValidationError
 
 from cov2pose.engine.config import (
     CONFIG_DIR,
+    VARIANT_CONFIGS,
     Config,
     apply_overrides,
     config_names,
@@ -150,14 +151,35 @@ def test_network_drops_engine_keys_only():
     assert {**network.to_dict(), "trainable_stages": stages} == cfg.model.to_dict()
 
 
-@pytest.mark.parametrize("variant", ["mlp_head", "channel_spd", "log_tangent", "euler_spd", "gap_mlp"])
-def test_ablation_configs_change_only_the_head(variant):
-    base, ablation = load_config("lmo").to_dict(), load_config(f"lmo_{variant}").to_dict()
-    assert ablation["model"].pop("head") != base["model"].pop("head") == "spd"
-    assert ablation["trainer"].pop("out_dir") != base["trainer"].pop("out_dir")
-    ablation.pop("name"), base.pop("name")
-    assert ablation == base
-    assert "extends: lmo" in (CONFIG_DIR / f"lmo_{variant}.yaml").read_text()
+@pytest.mark.parametrize("name", sorted(VARIANT_CONFIGS))
+def test_variant_configs_are_lmo_with_the_ablation_studys_overrides_only(name):
+    # one source: the shipped lmo_* configs and `cov2pose ablate`'s paper study cannot drift apart
+    from cov2pose.engine.ablation import STUDIES
+
+    overrides = STUDIES["paper"].variants[VARIANT_CONFIGS[name]]
+    assert overrides and not (CONFIG_DIR / f"{name}.yaml").exists()
+    base, variant = load_config("lmo").to_dict(), load_config(f"configs/{name}.yaml").to_dict()
+    assert (variant.pop("name"), variant["trainer"].pop("out_dir")) == (name, f"runs/{name}")
+    base.pop("name"), base["trainer"].pop("out_dir")
+    changed = {
+        f"{section}.{key}"
+        for section, values in variant.items()
+        if isinstance(values, dict)
+        for key in values
+        if values[key] != base[section][key]
+    }
+    set_keys = {item.split("=")[0] for item in overrides}
+    assert changed and changed <= set_keys  # the head (or ReEig) and nothing else
+    again = apply_overrides(load_config("lmo"), [f"name={name}", f"trainer.out_dir=runs/{name}", *overrides])
+    assert load_config(name) == again
+
+
+def test_every_paper_variant_but_the_full_model_is_a_shipped_config():
+    from cov2pose.engine.ablation import STUDIES
+
+    assert set(VARIANT_CONFIGS.values()) == set(STUDIES["paper"].variants) - {"full"}
+    assert set(VARIANT_CONFIGS) <= set(config_names())
+    assert not list(CONFIG_DIR.glob("lmo_*.yaml"))
 
 
 def test_extends_starts_from_a_file_beside_or_a_shipped_config(tmp_path):

@@ -56,7 +56,7 @@ trainer:
   accelerator: cpu
   log_every_n_steps: 10
 demo:
-  quick:  # `cov2pose demo --quick`: fewer images and epochs (about a minute; checks the pipeline, low accuracy)
+  quick:  # `cov2pose demo --quick`: a fifth of the images, one more epoch (checks the pipeline, low accuracy)
     - synth.n_train=1000
     - synth.n_test=100
     - trainer.max_epochs=4

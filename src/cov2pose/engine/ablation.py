@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from cov2pose.engine.config import Config
+from cov2pose.engine.config import PAPER_VARIANTS, Config
 
 MARKER = ".cov2pose-study"
 
@@ -38,26 +38,20 @@ class Study:
 
     variants: dict[str, tuple[str, ...]]
     metric: str
+    # per variant, what the CPU benchmark's backbone needs beyond the variant itself
+    sizes: dict[str, tuple[str, ...]] = field(default_factory=dict)
     paper: dict[str, float] = field(default_factory=dict)
     paper_table: str = ""
     symmetric_objects_only: bool = False
 
 
-# Heads with their own loss (C, Euler) take the plain eq.-10 family; the others keep the base config's loss.
 STUDIES: dict[str, Study] = {
     "paper": Study(
-        variants={
-            "full": (),
-            "A_euclidean_mlp": ("model.head=mlp",),
-            # EfficientNet-Lite0's 1280 channels; the first BiMap goes to 64 (auto: 256) so that ReEig's
-            # eigendecompositions stay affordable on a CPU (the paper gives no intermediate sizes)
-            "B_channel_covariance": ("model.head=channel_spd", "model.spd_dims=[1280,64,16,8,4]"),
-            "C_log_tangent_loss": ("model.head=log_tangent", "loss.kind=pose"),
-            "euler_spd3": ("model.head=euler_spd", "loss.kind=pose"),
-            "gap_mlp": ("model.head=gap_mlp",),
-            "no_reeig": ("model.reeig=false",),
-        },
+        variants=PAPER_VARIANTS,  # the same as the shipped lmo_* configs
         metric="add(-s)",
+        # EfficientNet-Lite0's 1280 channels; the first BiMap goes to 64 (auto: 256) so that ReEig's
+        # eigendecompositions stay affordable on a CPU (the paper gives no intermediate sizes)
+        sizes={"B_channel_covariance": ("model.spd_dims=[1280,64,16,8,4]",)},
         paper={
             "full": 76.8,
             "C_log_tangent_loss": 72.3,
@@ -117,6 +111,7 @@ def study_configs(
             base,
             [
                 *study.variants[variant],
+                *study.sizes.get(variant, ()),
                 *shared,
                 f"seed={seed}",
                 f"trainer.out_dir={out / 'runs' / variant / f'seed{seed}'}",

@@ -18,7 +18,7 @@ import copy
 import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal, get_args
 
 import yaml
 from pydantic import AfterValidator, BeforeValidator, Field, Strict, field_validator, model_validator
@@ -38,9 +38,10 @@ from cov2pose.data.synthetic.spec import SynthSettings, SynthSpec
 from cov2pose.models.config import ModelConfig
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-DATASET_KINDS = ("bop", "cambridge", "speedplus")
-SCHEDULES = ("plateau", "cosine")
-LOSS_KINDS = ("pose", "symmetric", "points")
+DatasetKind = Literal["bop", "cambridge", "speedplus"]
+Schedule = Literal["plateau", "cosine"]
+LossKind = Literal["pose", "symmetric", "points"]
+DATASET_KINDS, SCHEDULES, LOSS_KINDS = get_args(DatasetKind), get_args(Schedule), get_args(LossKind)
 # heads whose loss is their own (ablation C trains on the log-tangent space; the Euler variant has no 6D)
 OWN_LOSS_HEADS = ("log_tangent", "euler_spd")
 PositiveInt = Annotated[int, Field(ge=1)]
@@ -69,7 +70,7 @@ class DataConfig(Section):
 
     prefix: ClassVar[str] = "data"
 
-    kind: Literal["bop", "cambridge", "speedplus"] = "bop"
+    kind: DatasetKind = "bop"
     """The dataset's layout: a BOP dataset, Cambridge Landmarks or SPEED+."""
     name: Name = "lm"
     """BOP dataset name (symmetric-object lists, report layout), or a free label."""
@@ -127,7 +128,7 @@ class LossConfig(Section):
 
     prefix: ClassVar[str] = "loss"
 
-    kind: Literal["pose", "symmetric", "points"] = "pose"
+    kind: LossKind = "pose"
     """"pose" (eq. 10, or the head's own loss: ablation C, the Euler variant), "symmetric" (eq. 10 with the
     rotation error taken up to the object's symmetries from models_info.json, GDR-Net style: the symmetry
     pilot) or "points" (ADD-S-style point matching over the model points, over the diameter: the pilot's
@@ -146,7 +147,7 @@ class OptimConfig(Section):
     stiefel_lr: NonNegative = 1e-2
     """Riemannian step + QR retraction, BiMap weights."""
     weight_decay: NonNegative = 0.0
-    schedule: Literal["plateau", "cosine"] = "plateau"
+    schedule: Schedule = "plateau"
     """"plateau": ReduceLROnPlateau on the validation loss (the paper); "cosine": a linear warm-up over
     warmup_fraction of the steps, then a cosine decay to zero by the last step (decays in any budget)."""
     plateau_factor: OpenFraction = 0.5
@@ -268,12 +269,58 @@ class Config(Section):
         return self
 
 
+# ---------------------------------------------------------------- the paper's variants
+
+# The paper's ablations (Tables 4 and 5) and variants (supplementary C), each the overrides of one config
+# that make it: the one source of `cov2pose ablate`'s paper study and of the shipped lmo_* configs. Heads
+# with their own loss (C, Euler) take the plain eq.-10 family; the others keep the base config's loss.
+PAPER_VARIANTS: dict[str, tuple[str, ...]] = {
+    "full": (),
+    "A_euclidean_mlp": ("model.head=mlp",),
+    "B_channel_covariance": ("model.head=channel_spd",),
+    "C_log_tangent_loss": ("model.head=log_tangent", "loss.kind=pose"),
+    "euler_spd3": ("model.head=euler_spd", "loss.kind=pose"),
+    "gap_mlp": ("model.head=gap_mlp",),
+    "no_reeig": ("model.reeig=false",),
+}
+# shipped config name -> variant, each over lmo.yaml (the paper's LM-O setting), into runs/NAME
+VARIANT_CONFIGS: dict[str, str] = {
+    "lmo_mlp_head": "A_euclidean_mlp",
+    "lmo_channel_spd": "B_channel_covariance",
+    "lmo_log_tangent": "C_log_tangent_loss",
+    "lmo_euler_spd": "euler_spd3",
+    "lmo_gap_mlp": "gap_mlp",
+    "lmo_no_reeig": "no_reeig",
+}
+
+
+def variant_overrides(name: str) -> tuple[str, ...]:
+    """What makes shipped variant config ``name`` (``"lmo_gap_mlp"``) from lmo.yaml."""
+    return (f"name={name}", f"trainer.out_dir=runs/{name}", *PAPER_VARIANTS[VARIANT_CONFIGS[name]])
+
+
 # ---------------------------------------------------------------- files and overrides
 
 
 def config_names() -> list[str]:
-    """Names of the configs shipped with the package (``lm``, ``lmo``, ``demo``, ...)."""
-    return sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+    """Names of the configs shipped with the package (``lm``, ``lmo``, ``demo``, ``lmo_gap_mlp``, ...)."""
+    return sorted([*(p.stem for p in CONFIG_DIR.glob("*.yaml")), *VARIANT_CONFIGS])
+
+
+def read_named_config(
+    path_or_name: str | Path, folder: Path | None = None, _seen: tuple[Path, ...] = ()
+) -> dict[str, Any]:
+    """The data of a YAML file (see ``resolve_config_path``) or of a shipped variant (``lmo_gap_mlp``)."""
+    try:
+        path = resolve_config_path(path_or_name, folder)
+    except FileNotFoundError:
+        name = Path(path_or_name).name.removesuffix(".yaml")
+        if name not in VARIANT_CONFIGS:
+            raise
+        return _with_overrides(read_config_file(CONFIG_DIR / "lmo.yaml"), variant_overrides(name))
+    if path.resolve() in _seen:
+        raise ValueError(f"config {_seen[-1]}: extends {str(path_or_name)!r} in a circle")
+    return read_config_file(path, _seen)
 
 
 def resolve_config_path(path_or_name: str | Path, folder: Path | None = None) -> Path:
@@ -310,10 +357,7 @@ def read_config_file(path: Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any]
         return loaded
     if not isinstance(parent, str):
         raise ValueError(f"config {path}: extends={parent!r}: expected the name or path of one config")
-    parent_path = resolve_config_path(parent, folder=path.parent).resolve()
-    if parent_path in _seen or parent_path == path.resolve():
-        raise ValueError(f"config {path}: extends {parent!r} in a circle ({' -> '.join(map(str, _seen))})")
-    return merge(read_config_file(parent_path, (*_seen, path.resolve())), loaded)
+    return merge(read_named_config(parent, path.parent, (*_seen, path.resolve())), loaded)
 
 
 # A config has a few hundred values; aliases that expand to more are a "billion laughs" (issue 19, defect
@@ -360,7 +404,7 @@ def _first_line(exc: Exception) -> str:
 
 def load_config(path_or_name: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
     """The defaults, updated by the YAML file (if any), then by ``key.sub=value`` overrides; checked."""
-    data = {} if path_or_name is None else read_config_file(resolve_config_path(path_or_name))
+    data = {} if path_or_name is None else read_named_config(path_or_name)
     return Config.from_dict(_with_overrides(data, overrides), source="config")
 
 

@@ -16,7 +16,6 @@ from cov2pose._typed_config import Expect, Name, Names, Section
 from cov2pose.data.synthetic.layout import SceneConfig
 from cov2pose.render import default_intrinsics, validate_intrinsics
 
-RGB_FORMATS = ("png", "jpg")
 Count = Annotated[int, Field(ge=0)]
 Size = Annotated[int, Field(ge=1)]
 Row = Annotated[tuple[float, float, float], Strict(False)]
