@@ -46,3 +46,13 @@ def test_the_reference_words_what_a_key_takes_as_its_error_does():
             assert str(exc).endswith(f"expected {takes}") and f"| {takes} |" in text
         else:
             raise AssertionError(f"{override} was accepted")
+
+
+def test_the_json_schema_states_the_bounds(tmp_path):
+    import json
+
+    path = tmp_path / "config.schema.json"
+    assert main(["--json-schema", str(path)]) == 0
+    trainer = json.loads(path.read_text())["$defs"]["TrainerConfig"]
+    assert trainer["additionalProperties"] is False
+    assert trainer["properties"]["batch_size"] == {**trainer["properties"]["batch_size"], "minimum": 1}

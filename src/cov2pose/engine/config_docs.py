@@ -2,6 +2,7 @@
 
     python -m cov2pose.engine.config_docs docs/CONFIG.md    # rewrite it after changing a section
     python -m cov2pose.engine.config_docs --check docs/CONFIG.md
+    python -m cov2pose.engine.config_docs --json-schema config.schema.json   # for an editor's YAML checks
 
 Each key's type and bounds come from its annotation (worded as the error messages word them), its default
 from the field and its text from the attribute docstring; a test checks the committed file is up to date.
@@ -23,6 +24,7 @@ Generated from the schema by `python -m cov2pose.engine.config_docs docs/CONFIG.
 A config file (YAML, see `src/cov2pose/configs/`) sets any of these keys, `extends: NAME` starts it from
 another config, and `cov2pose train CONFIG key.sub=value ...` overrides them on the command line (values
 read as YAML). An unknown key, or a value outside what a key takes, is refused with one line naming it.
+`python -m cov2pose.engine.config_docs --json-schema FILE` writes the same schema as JSON Schema.
 """
 
 
@@ -69,8 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="write (or --check) the config reference")
     parser.add_argument("path", type=Path, help="docs/CONFIG.md")
     parser.add_argument("--check", action="store_true", help="exit 1 if the file is not up to date")
+    parser.add_argument("--json-schema", action="store_true", help="write the JSON Schema instead")
     args = parser.parse_args(argv)
-    text = config_reference()
+    text = json.dumps(Config.model_json_schema(), indent=2) + "\n" if args.json_schema else config_reference()
     if args.check:
         current = args.path.read_text(encoding="utf-8") if args.path.is_file() else ""
         if current != text:
