@@ -16,6 +16,7 @@ synth:
   n_test: 200
   width: 256
   height: 192
+  write_depth: false  # training reads RGB only
   occluders: 0
   workers: 2
   scene:  # views: a 90-degree azimuth slice of the upper hemisphere, +-15 degrees about the optical axis
@@ -55,7 +56,7 @@ trainer:
   accelerator: cpu
   log_every_n_steps: 10
 demo:
-  quick:  # `cov2pose demo --quick`: fewer images and epochs (about a minute; checks the pipeline, low accuracy)
+  quick:  # `cov2pose demo --quick`: a fifth of the images, one more epoch (checks the pipeline, low accuracy)
     - synth.n_train=1000
     - synth.n_test=100
     - trainer.max_epochs=4
