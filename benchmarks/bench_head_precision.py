@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from cov2pose.models import build_head, create_backbone
-from cov2pose.pose import random_rotation
+from cov2pose.pose import pose_loss, random_rotation
 from cov2pose.spd import spatial_covariance
 
 PHOTO = Path(__import__("matplotlib").get_data_path()) / "sample_data" / "grace_hopper.jpg"
@@ -62,12 +62,17 @@ def spectrum_report(features: torch.Tensor, label: str) -> None:
     )
 
 
+def _eq10(out: dict, R_gt, t_gt) -> torch.Tensor:
+    """The paper's training loss on a head's output (targets already normalised)."""
+    return pose_loss(out["R"], out["t"], out["u"], out["v"], R_gt, t_gt)["loss"]
+
+
 def head_pass(head, features: torch.Tensor, R_gt, t_gt):
     """One forward + backward of the head; returns outputs, gradients and lifted fractions."""
     head.zero_grad(set_to_none=True)
     features = features.detach().clone().requires_grad_(True)
     out = head(features)
-    loss = head.compute_loss(out, R_gt, t_gt)["loss"]
+    loss = _eq10(out, R_gt, t_gt)
     loss.backward()
     return {
         "R": out["R"].detach().double(),
@@ -150,7 +155,7 @@ def train_losses(head, features, R_gt, t_gt, steps: int, stiefel_lr: float) -> t
     losses, lifted_max = [], [0.0] * len(head.reeig_layers)
     for _ in range(steps):
         opt.zero_grad(set_to_none=True)
-        loss = head.compute_loss(head(features), R_gt, t_gt)["loss"]
+        loss = _eq10(head(features), R_gt, t_gt)
         loss.backward()
         opt.step()
         losses.append(loss.item())

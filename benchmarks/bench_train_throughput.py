@@ -31,14 +31,14 @@ def _module(cfg, split=None):
     from cov2pose.models import build_model
     from cov2pose.pose import TranslationNormalizer
 
-    model = build_model(cfg.model.network().without_downloads(), regularizer_weight=cfg.loss.weight)
+    model = build_model(cfg.model.network().without_downloads())
     if cfg.model.trainable_stages is not None:
         from cov2pose.engine.backbone_split import BackboneSplit
 
         split = BackboneSplit(model.backbone, cfg.model.trainable_stages)
         split.freeze_prefix()
     normalizer = TranslationNormalizer(t_min=[-100.0, -100.0, 300.0], t_range=[200.0, 200.0, 400.0])
-    module = PoseLitModule(model, cfg.optim, normalizer, split=split)
+    module = PoseLitModule(model, cfg.optim, normalizer, split=split, loss_weight=cfg.loss.weight)
     optimizer = module.configure_optimizers()["optimizer"]
     return module, model, split, optimizer
 

@@ -196,13 +196,14 @@ class _Poison(pl.Callback):
         self.what = what
 
     def on_train_epoch_start(self, trainer, module):
-        if trainer.current_epoch == 1:
+        if trainer.current_epoch == 1 and self.what == "weights":
             with torch.no_grad():
-                if self.what == "weights":
-                    for p in module.model.head.parameters():
-                        p.fill_(float("nan"))
-                else:
-                    module.t_min.fill_(float("nan"))
+                for p in module.model.head.parameters():
+                    p.fill_(float("nan"))
+
+    def on_train_batch_start(self, trainer, module, batch, batch_idx):
+        if trainer.current_epoch == 1 and self.what == "loss":
+            batch["t"].fill_(float("nan"))
 
 
 @pytest.mark.parametrize("what", ["weights", "loss"])

@@ -84,8 +84,8 @@ def test_training_step_normalises_targets_and_logs_parts(tiny_model):
     assert {"train/loss", "train/rotation", "train/translation", "train/regularizer"} <= set(logged)
     assert any(k.startswith("reeig/lifted_") for k in logged)
     out = forward_pose(tiny_model, batch)
-    t_norm = (batch["t"] - module.t_min) / module.t_range
-    expected = tiny_model.head.compute_loss(out, batch["R"], t_norm)["translation"]
+    t_norm = (batch["t"] - torch.tensor([-50.0, -50.0, 300.0])) / torch.tensor([100.0, 100.0, 200.0])
+    expected = (out["t"] - t_norm).norm(dim=-1).mean()  # eq. 10's translation term
     torch.testing.assert_close(logged["train/translation"], expected.detach().float())
 
 

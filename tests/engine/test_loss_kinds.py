@@ -16,15 +16,8 @@ from cov2pose.pose import TranslationNormalizer, random_rotation, rotation_from_
 class _FixedHead(torch.nn.Module):
     """Stands in for a network: ``head(features)`` returns the pose in ``features`` unchanged."""
 
-    regularizer_weight = 0.0
-
     def forward(self, features):
         return features
-
-    def compute_loss(self, out, R_gt, t_norm):
-        from cov2pose.pose import pose_loss
-
-        return pose_loss(out["R"], out["t"], out["u"], out["v"], R_gt, t_norm, 0.0)
 
 
 class _Network(torch.nn.Module):
@@ -45,6 +38,7 @@ def _module(kind, points=None, symmetric=False, symmetries=None):
         symmetric=symmetric,
         loss_kind=kind,
         symmetries=symmetries,
+        loss_weight=0.0,
     )
 
 
@@ -92,15 +86,24 @@ def test_point_loss_is_add_or_adi_over_the_diameter(symmetric):
     t_gt = torch.tensor([[10.0, -20.0, 420.0]]).expand(4, 3)
     module = _module("points", points=points, symmetric=symmetric)
     _, parts = module._loss(_batch(R, t_norm, R_gt, t_gt))
-    t_mm = (t_norm * module.t_range + module.t_min).double().numpy()
+    t_mm = (
+        t_norm.double() * torch.tensor([100.0, 100.0, 200.0]).double() + torch.tensor([-50.0, -50.0, 300.0])
+    ).numpy()
     args = (R.double().numpy(), t_mm, R_gt.double().numpy(), t_gt.double().numpy(), points.double().numpy())
     expected = (adi_batch if symmetric else add_batch)(*args).mean() / 80.0
     assert parts["points"].item() == pytest.approx(expected, rel=1e-4)
 
 
 def test_the_point_loss_needs_model_points():
+    batch = _batch(torch.eye(3)[None], torch.full((1, 3), 0.5), torch.eye(3)[None], torch.zeros(1, 3))
     with pytest.raises(ValueError, match="model points"):
-        _module("points", points=None)
+        _module("points", points=None)._loss(batch)
+
+
+def test_an_unknown_loss_kind_names_the_registered_ones():
+    known = "log_tangent, points, pose, pose_without_6d, symmetric"
+    with pytest.raises(ValueError, match=f"'pose_loss'.*{known}"):
+        _module("pose_loss")
 
 
 @pytest.mark.parametrize("head", ["log_tangent", "euler_spd"])
@@ -122,3 +125,13 @@ def test_training_a_symmetric_object_with_the_symmetric_loss(tiny_cfg, tmp_path,
     meta = read_metadata(result.best)
     assert meta["model_info"]["symmetries"]["axis"] == [0.0, 0.0, 1.0]
     assert np.isfinite(meta["metrics"]["val/loss"])
+
+
+def test_training_ablation_c_runs_on_the_log_tangent_loss(tiny_cfg):
+    from cov2pose.engine.checkpoint import read_metadata
+    from cov2pose.engine.training import train
+
+    [result] = train(tiny_cfg("trainer.max_epochs=1", "model.head=log_tangent"))
+    assert result.status == "finished"
+    metrics = read_metadata(result.best)["metrics"]
+    assert np.isfinite(metrics["val/loss"]) and "val/regularizer" not in metrics  # not eq. 10's parts

@@ -75,7 +75,7 @@ def test_every_head_has_a_case():
 
 @pytest.mark.parametrize("name", sorted(CASES))
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_head_shapes_rotations_and_loss(name, dtype):
+def test_head_shapes_rotations_and_loss(name, dtype, train_loss):
     shape, spd_size = CASES[name]
     torch.manual_seed(0)
     head = build_head(name, shape, dtype=dtype)
@@ -95,7 +95,7 @@ def test_head_shapes_rotations_and_loss(name, dtype):
     else:
         assert out["u"].shape == (3, 3) and out["v"].shape == (3, 3)
     R_gt, t_gt = _targets(3)
-    parts = head.compute_loss(out, R_gt, t_gt)
+    parts = train_loss(name, out, R_gt, t_gt)
     assert parts["loss"].ndim == 0 and torch.isfinite(parts["loss"])
     parts["loss"].backward()
     assert features.grad is not None and features.grad.dtype == torch.float32
@@ -179,12 +179,12 @@ def test_mlp_head_uses_each_unique_covariance_entry_once():
     torch.testing.assert_close(picked, expected)
 
 
-def test_log_tangent_loss_against_scipy_logm():
+def test_log_tangent_head_trains_on_logm_distance(train_loss):
     torch.manual_seed(0)
     head = build_head("log_tangent", (8, 3, 3), dtype=torch.float64)
     out = head(_features((2, 8, 3, 3)))
     R_gt, t_gt = _targets(2)
-    loss = head.compute_loss(out, R_gt, t_gt)["loss"]
+    loss = train_loss("log_tangent", out, R_gt, t_gt)["loss"]
     Z = out["spd"].detach().numpy()
     Z_gt = encode_pose(R_gt.double(), t_gt.double()).numpy()
     expected = np.mean(
@@ -195,16 +195,16 @@ def test_log_tangent_loss_against_scipy_logm():
     )
     assert loss.item() == pytest.approx(float(expected), rel=1e-6)
     # zero when the SPD output is the label itself
-    zero = head.compute_loss({**out, "spd": torch.from_numpy(Z_gt)}, R_gt, t_gt)["loss"]
+    zero = train_loss("log_tangent", {**out, "spd": torch.from_numpy(Z_gt)}, R_gt, t_gt)["loss"]
     assert float(zero) == pytest.approx(0.0, abs=1e-9)
 
 
-def test_euler_head_loss_is_geodesic_plus_translation():
+def test_euler_head_loss_is_geodesic_plus_translation(train_loss):
     torch.manual_seed(0)
     head = build_head("euler_spd", (8, 3, 3))
     out = head(_features((2, 8, 3, 3)))
     R_gt, t_gt = _targets(2)
-    parts = head.compute_loss(out, R_gt, t_gt)
+    parts = train_loss("euler_spd", out, R_gt, t_gt)
     expected = geodesic_distance(out["R"], R_gt).mean() + (out["t"] - t_gt).norm(dim=-1).mean()
     torch.testing.assert_close(parts["loss"], expected)
 
@@ -265,3 +265,13 @@ def test_head_errors():
     head = build_head("spd", (8, 4, 4))
     with pytest.raises(ValueError, match=r"\(B, C, h, w\)"):
         head(torch.zeros(2, 8, 16))
+
+
+def test_loss_kind_pose_trains_a_head_with_its_own_loss_on_it():
+    from cov2pose.models.heads import OWN_LOSSES, head_loss
+    from cov2pose.pose import LOSSES
+
+    assert head_loss("pose", "log_tangent") == "log_tangent"
+    assert head_loss("pose", "euler_spd") == "pose_without_6d"
+    assert head_loss("pose", "spd") == "pose" and head_loss("symmetric", "mlp") == "symmetric"
+    assert set(OWN_LOSSES) <= set(HEAD_NAMES) and set(OWN_LOSSES.values()) <= set(LOSSES)

@@ -35,11 +35,11 @@ def test_forward_shapes_and_rotations(tiny_model):
     torch.testing.assert_close(torch.linalg.det(R), torch.ones(2), atol=1e-5, rtol=0)
 
 
-def test_gradients_reach_backbone_and_head(tiny_model):
+def test_gradients_reach_backbone_and_head(tiny_model, train_loss):
     tiny_model.train()
     tiny_model.zero_grad(set_to_none=True)
     out = tiny_model(_images())
-    loss = tiny_model.compute_loss(out, *_targets())
+    loss = train_loss("spd", out, *_targets())
     assert set(loss) >= {"loss", "rotation", "translation", "regularizer"}
     loss["loss"].backward()
     first_conv = next(tiny_model.backbone.parameters())
@@ -61,17 +61,17 @@ def test_forward_is_the_composition_of_the_parts(tiny_model):
 
 
 @pytest.mark.parametrize("head", [h for h in HEAD_NAMES if h != "token_spd"])
-def test_every_cnn_head_builds_and_runs(head):
+def test_every_cnn_head_builds_and_runs(head, train_loss):
     torch.manual_seed(0)
     model = build_model({**TINY, "head": head})
     out = model(_images())
     assert out["R"].shape == (2, 3, 3) and torch.isfinite(out["t"]).all()
-    loss = model.compute_loss(out, *_targets())["loss"]
+    loss = train_loss(head, out, *_targets())["loss"]
     loss.backward()
     assert torch.isfinite(loss)
 
 
-def test_token_covariance_variant_on_a_tiny_vit():
+def test_token_covariance_variant_on_a_tiny_vit(train_loss):
     torch.manual_seed(0)
     model = build_model(
         ModelConfig(backbone="vit_tiny_patch16_224", pretrained=False, input_size=(64, 64), head="token_spd")
@@ -80,7 +80,7 @@ def test_token_covariance_variant_on_a_tiny_vit():
     assert model.head.dims == [16, 8, 4]
     out = model(_images(size=(64, 64)))
     assert out["spd"].shape == (2, 4, 4)
-    model.compute_loss(out, *_targets())["loss"].backward()
+    train_loss("token_spd", out, *_targets())["loss"].backward()
     assert model.backbone.model.patch_embed.proj.weight.grad.abs().sum() > 0
 
 
@@ -91,12 +91,12 @@ def test_pool_to_and_head_dtype():
     assert out["spd"].dtype == torch.float64 and out["R"].dtype == torch.float32
 
 
-def test_frozen_backbone_gets_no_gradient_and_stays_in_eval():
+def test_frozen_backbone_gets_no_gradient_and_stays_in_eval(train_loss):
     model = build_model({**TINY, "freeze_backbone": True})
     model.train()
     assert not model.backbone.training and model.head.training
     out = model(_images())
-    model.compute_loss(out, *_targets())["loss"].backward()
+    train_loss("spd", out, *_targets())["loss"].backward()
     assert all(p.grad is None for p in model.backbone.parameters())
     assert all(p.grad is not None for p in model.head.parameters())
 
@@ -170,22 +170,12 @@ def test_the_defaults_are_the_papers_network():
     assert cfg.without_downloads().pretrained is False and cfg.without_downloads().weights is None
 
 
-def test_regularizer_weight_reaches_every_head_with_a_6d_regulariser():
-    for head in ("spd", "channel_spd", "mlp", "gap_mlp"):
-        model = build_model({**TINY, "head": head}, regularizer_weight=0.25)
-        assert model.head.regularizer_weight == 0.25, head
-
-
-def test_the_loss_regulariser_scales_with_its_weight():
+def test_the_loss_regulariser_scales_with_its_weight(tiny_model, train_loss):
     # eq. 10: loss = rotation + translation + lambda * regulariser, so two lambdas differ by
     # (lambda_2 - lambda_1) * regulariser on the same output
-    torch.manual_seed(0)
-    light = build_model(TINY, regularizer_weight=1e-3)
-    torch.manual_seed(0)
-    heavy = build_model(TINY, regularizer_weight=1.0)
-    out = light(_images())
+    out = tiny_model(_images())
     R_gt, t_gt = _targets()
-    a, b = light.compute_loss(out, R_gt, t_gt), heavy.compute_loss(out, R_gt, t_gt)
+    a, b = train_loss("spd", out, R_gt, t_gt, 1e-3), train_loss("spd", out, R_gt, t_gt, 1.0)
     assert float(a["regularizer"].detach()) > 0
     torch.testing.assert_close(b["loss"] - a["loss"], (1.0 - 1e-3) * a["regularizer"])
     torch.testing.assert_close(a["loss"], a["rotation"] + a["translation"] + 1e-3 * a["regularizer"])

@@ -16,7 +16,7 @@ from cov2pose.pose import (
     random_rotation,
     rotation_from_axis_angle,
     rotation_to_quaternion,
-    symmetric_rotation_loss,
+    symmetric_geodesic_distance,
 )
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
@@ -42,7 +42,7 @@ def test_pose_pipeline_on_cuda_matches_cpu():
             t3,
             rotation_to_quaternion(Rd),
             add_distances(Rd, td, Rd, td + 0.1, pts.to(device), symmetric=True).mean(),
-            symmetric_rotation_loss(Rd, Rd @ syms.to(device), syms.to(device)),
+            symmetric_geodesic_distance(Rd, Rd @ syms.to(device), syms.to(device)).mean(),
             norm.normalize(td),
         ]
         assert all(v.device.type == torch.device(device).type for v in values)

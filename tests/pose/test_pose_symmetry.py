@@ -13,7 +13,6 @@ from cov2pose.pose import (
     random_rotation,
     rotation_from_axis_angle,
     symmetric_geodesic_distance,
-    symmetric_rotation_loss,
 )
 
 
@@ -77,12 +76,12 @@ def test_add_distances_per_sample_points_and_finite_gradient_at_zero():
         assert torch.isfinite(R.grad).all() and torch.isfinite(t.grad).all()
 
 
-def test_symmetric_rotation_loss_against_brute_force(dtype):
+def test_symmetric_geodesic_distance_mean_against_brute_force(dtype):
     g = torch.Generator().manual_seed(3)
     R = random_rotation(6, generator=g, dtype=dtype)
     R_gt = random_rotation(6, generator=g, dtype=dtype)
     syms = box_symmetries(dtype)
-    got = symmetric_rotation_loss(R, R_gt, syms)
+    got = symmetric_geodesic_distance(R, R_gt, syms).mean()
     Rn, Rg, Sn = R.double().numpy(), R_gt.double().numpy(), syms.double().numpy()
     cands = [np.eye(3)] + list(Sn)
     expected = np.mean(
@@ -92,17 +91,17 @@ def test_symmetric_rotation_loss_against_brute_force(dtype):
     assert float(got) <= float(geodesic_distance(R, R_gt).mean()) + 1e-6
 
 
-def test_symmetric_rotation_loss_zero_for_symmetry_element_and_finite_gradient():
+def test_symmetric_geodesic_distance_mean_zero_for_symmetry_element_and_finite_gradient():
     g = torch.Generator().manual_seed(4)
     R_gt = random_rotation(3, generator=g, dtype=torch.float64)
     syms = box_symmetries(torch.float64)
     R = (R_gt @ syms).requires_grad_(True)
-    loss = symmetric_rotation_loss(R, R_gt, syms)
+    loss = symmetric_geodesic_distance(R, R_gt, syms).mean()
     loss.backward()
     assert float(loss.detach()) < 1e-7
     assert torch.isfinite(R.grad).all()
     # without the symmetry set it is the plain geodesic distance: pi for a half turn
-    plain = symmetric_rotation_loss(R.detach(), R_gt, torch.empty(0, 3, 3, dtype=torch.float64))
+    plain = symmetric_geodesic_distance(R.detach(), R_gt, torch.empty(0, 3, 3, dtype=torch.float64)).mean()
     torch.testing.assert_close(plain, torch.tensor(math.pi, dtype=torch.float64), atol=1e-7, rtol=0)
 
 
@@ -110,7 +109,7 @@ def test_symmetry_losses_bad_shapes():
     R = torch.eye(3).expand(2, 3, 3)
     t = torch.zeros(2, 3)
     with pytest.raises(ValueError, match=r"\(K, 3, 3\)"):
-        symmetric_rotation_loss(R, R, torch.eye(3))
+        symmetric_geodesic_distance(R, R, torch.eye(3)).mean()
     with pytest.raises(ValueError, match=r"\(\.\.\., P, 3\)"):
         add_distances(R, t, R, t, torch.zeros(3)).mean()
     with pytest.raises(ValueError, match=r"\(\.\.\., 3\)"):

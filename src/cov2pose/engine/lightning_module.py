@@ -17,12 +17,12 @@ import torch
 
 from cov2pose.engine.config import OptimConfig
 from cov2pose.pose import (
+    LossOptions,
     TranslationNormalizer,
     add_distances,
-    point_pose_loss,
-    pose_loss,
     symmetric_geodesic_distance,
     symmetry_tensors,
+    training_loss,
 )
 
 
@@ -61,14 +61,15 @@ class PoseLitModule(pl.LightningModule):
     """Training, validation (loss parts, ADD(-S), rotation / translation errors) and optimizers.
 
     Args:
-        model: a Cov2Pose network (``forward(images)``, ``head(features)`` -> head dict,
-            ``head.compute_loss``, ``reeig_layers``).
+        model: a Cov2Pose network (``forward(images)``, ``head(features)`` -> head dict, ``reeig_layers``).
         optim: the config's optim section.
         normalizer: fitted :class:`TranslationNormalizer` of the training split.
         points: (P, 3) model points for ADD(-S) in validation, or None (no ADD(-S), e.g. camera poses).
         diameter: the object diameter (same unit as t), needed with ``points``.
         symmetric: use ADD-S instead of ADD.
-        loss_kind: "pose" (the head's loss), "symmetric" or "points" (see ``LossConfig``).
+        loss_kind: the training loss, a ``cov2pose.pose.LOSSES`` key (``cov2pose.models.heads.head_loss`` maps
+            the config's ``loss.kind`` and head to it).
+        loss_weight: lambda of eq. 10, the weight of the 6D regulariser (the config's ``loss.weight``).
         symmetries: the object's symmetry rotations ``{"discrete": [3 x 3], "axis": [3] or None}`` (for
             ``loss_kind="symmetric"``).
         metadata: JSON-serialisable checkpoint metadata (config, object id, K, ...), stored in every ``.ckpt``
@@ -88,18 +89,13 @@ class PoseLitModule(pl.LightningModule):
         split=None,
         loss_kind: str = "pose",
         symmetries: dict[str, Any] | None = None,
+        loss_weight: float = 1e-3,
     ):
         super().__init__()
         self.model = model
         self.split = split
         self.optim = optim
         self.normalizer = normalizer
-        self.register_buffer(
-            "t_min", torch.as_tensor(normalizer.t_min, dtype=torch.float32), persistent=False
-        )
-        self.register_buffer(
-            "t_range", torch.as_tensor(normalizer.t_range, dtype=torch.float32), persistent=False
-        )
         if points is not None:
             self.register_buffer("points", torch.as_tensor(points, dtype=torch.float32), persistent=False)
         else:
@@ -108,48 +104,35 @@ class PoseLitModule(pl.LightningModule):
         self.symmetric = bool(symmetric)
         self.metadata = dict(metadata or {})
         self.loss_kind = loss_kind
-        if loss_kind == "points" and (self.points is None or not self.diameter):
-            raise ValueError("loss.kind=points needs the object's model points and diameter")
-        discrete, self.symmetry_axis = symmetry_tensors(symmetries)
+        self.loss = training_loss(loss_kind)
+        self.loss_weight = float(loss_weight)
+        discrete, axis = symmetry_tensors(symmetries)
         self.register_buffer("symmetry_rotations", discrete, persistent=False)
+        self.register_buffer("symmetry_axis", axis, persistent=False)  # None: no continuous symmetry
 
     # ----------------------------------------------------------------- steps
     def forward(self, batch: dict[str, Any]) -> dict[str, torch.Tensor]:
         return forward_pose(self.model, batch, self.split)
 
     def denormalize(self, t_norm: torch.Tensor) -> torch.Tensor:
-        return t_norm.float() * self.t_range + self.t_min
+        return self.normalizer.denormalize(t_norm.float())
 
     def _loss(self, batch: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         out = self(batch)
-        R_gt, t_gt = batch["R"].float(), batch["t"].float()
-        t_norm = (t_gt - self.t_min) / self.t_range
-        weight = self.model.head.regularizer_weight
-        if self.loss_kind == "symmetric":
-            parts = pose_loss(
-                out["R"], out["t"], out["u"], out["v"], R_gt, t_norm, weight, self._symmetric_error
-            )
-        elif self.loss_kind == "points":
-            t_pred = self.denormalize(out["t"])
-            parts = point_pose_loss(
-                out["R"],
-                t_pred,
-                out["u"],
-                out["v"],
-                R_gt,
-                t_gt,
-                self.points,
-                self.symmetric,
-                self.diameter,
-                weight,
-            )
-        else:
-            parts = self.model.head.compute_loss(out, R_gt, t_norm)
-        return out, parts
+        target = {"R": batch["R"].float(), "t": batch["t"].float()}
+        return out, self.loss(out, target, self._loss_options())
 
-    def _symmetric_error(self, R: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
-        axis = None if self.symmetry_axis is None else self.symmetry_axis.to(R.device)
-        return symmetric_geodesic_distance(R, R_gt, self.symmetry_rotations, axis)
+    def _loss_options(self) -> LossOptions:
+        """Built per step from the buffers, which follow the module to its device."""
+        return LossOptions(
+            normalizer=self.normalizer,
+            weight=self.loss_weight,
+            symmetry_rotations=self.symmetry_rotations,
+            symmetry_axis=self.symmetry_axis,
+            points=self.points,
+            diameter=self.diameter,
+            symmetric=self.symmetric,
+        )
 
     def _log_parts(self, stage: str, parts: dict[str, torch.Tensor], batch_size: int, **options) -> None:
         """``<stage>/loss`` (also on the progress bar) and the loss's other parts."""
@@ -205,7 +188,9 @@ class PoseLitModule(pl.LightningModule):
         R_pred, t_pred = out["R"].float(), self.denormalize(out["t"])
         errors = {
             # up to the object's symmetries (models_info.json), the plain geodesic angle without any
-            "val/rotation_error_deg": torch.rad2deg(self._symmetric_error(R_pred, R_gt)).mean(),
+            "val/rotation_error_deg": torch.rad2deg(
+                symmetric_geodesic_distance(R_pred, R_gt, self.symmetry_rotations, self.symmetry_axis)
+            ).mean(),
             "val/translation_error": (t_pred - t_gt).norm(dim=-1).mean(),
         }
         self.log_dict(errors, batch_size=batch_size, on_epoch=True, sync_dist=True)

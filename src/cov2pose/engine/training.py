@@ -227,11 +227,11 @@ def resume_checkpoint(cfg: Config, run_dir: Path, obj_id: int) -> Path | None:
 
 
 def build_network(cfg: Config):
-    """(network, BackboneSplit or None) with the config's seed: the model section, lambda = loss.weight."""
+    """(network, BackboneSplit or None) with the config's seed, from the model section."""
     from cov2pose.models import build_model
 
     pl.seed_everything(cfg.seed, workers=True, verbose=False)
-    model = build_model(cfg.model.network(), regularizer_weight=cfg.loss.weight)
+    model = build_model(cfg.model.network())
     split = None
     if cfg.model.trainable_stages is not None:
         from cov2pose.engine.backbone_split import BackboneSplit
@@ -298,6 +298,8 @@ def build_module(cfg: Config, obj_id: int, model, datamodule, split) -> PoseLitM
         "config": cfg.to_dict(),
         "model_config": model.config.to_dict(),
     }
+    from cov2pose.models.heads import head_loss
+
     return PoseLitModule(
         model,
         cfg.optim,
@@ -307,7 +309,8 @@ def build_module(cfg: Config, obj_id: int, model, datamodule, split) -> PoseLitM
         symmetric=bool(info.get("symmetric", False)),
         metadata=metadata,
         split=split,
-        loss_kind=cfg.loss.kind,
+        loss_kind=head_loss(cfg.loss.kind, cfg.model.head),
+        loss_weight=cfg.loss.weight,
         symmetries=info.get("symmetries"),
     )
 

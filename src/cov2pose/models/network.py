@@ -4,7 +4,9 @@
                                     input_size=(256, 256), head="spd"))
     out = model(images)          # images (B, 3, 256, 256), normalised with model.backbone.mean / .std
     out["R"], out["t"]           # (B, 3, 3) rotation, (B, 3) translation in the normalised range
-    loss = model.compute_loss(out, R_gt, t_gt_norm)["loss"]
+
+The network only predicts; its training loss is ``cov2pose.pose.LOSSES[...]`` (the engine picks it from the
+config's ``loss.kind``).
 
 The translation comes out normalised (supplementary A); the engine de-normalises it to millimetres with the
 TranslationNormalizer it stores next to the checkpoint.
@@ -51,10 +53,6 @@ class Cov2Pose(nn.Module):
                 return self.backbone(images)
         return self.backbone(images)
 
-    def compute_loss(self, out: dict, R_gt: Tensor, t_gt_norm: Tensor) -> dict[str, Tensor]:
-        """The head's training loss: {"loss": total, plus its logged parts}."""
-        return self.head.compute_loss(out, R_gt, t_gt_norm)
-
     @property
     def reeig_layers(self) -> list[nn.Module]:
         """The head's ReEig modules; ``last_lifted_fraction`` of each says how much it lifted in the last
@@ -79,14 +77,12 @@ class Cov2Pose(nn.Module):
             raise ValueError(f"Cov2Pose: expected float images (normalised), got dtype {images.dtype}")
 
 
-def build_model(config: ModelConfig | Mapping | None = None, *, regularizer_weight: float = 1e-3) -> Cov2Pose:
+def build_model(config: ModelConfig | Mapping | None = None) -> Cov2Pose:
     """Build a Cov2Pose network from a :class:`ModelConfig` (or a mapping of its fields; None: the defaults).
 
-    ``regularizer_weight`` is lambda of eq. 10, the weight of the 6D orthonormality term in the heads' loss
-    (the engine passes the config's ``loss.weight``). Runs one dummy image through the backbone to learn the
-    feature shape, from which the covariance size N and the automatic SPD sizes follow. To rebuild a trained
-    model from its checkpoint without fetching weights again, pass ``config.without_downloads()`` and load the
-    checkpoint's state dict.
+    Runs one dummy image through the backbone to learn the feature shape, from which the covariance size N and
+    the automatic SPD sizes follow. To rebuild a trained model from its checkpoint without fetching weights
+    again, pass ``config.without_downloads()`` and load the checkpoint's state dict.
     """
     if not isinstance(config, ModelConfig):
         config = ModelConfig.from_dict(config, source="model config", prefix="model")
@@ -113,7 +109,6 @@ def build_model(config: ModelConfig | Mapping | None = None, *, regularizer_weig
         dtype=_DTYPES[config.head_dtype],
         cov_normalize=config.cov_normalize,
         mlp_hidden=config.mlp_hidden,
-        regularizer_weight=regularizer_weight,
     )
     model = Cov2Pose(backbone, head, config)
     model.feature_shape = feature_shape

@@ -1,5 +1,6 @@
 """cov2pose.pose: rotation representations, the Cholesky pose codec (eq. 9), the Euler SPD(3) variant,
-the pose loss (eq. 10), ablation and symmetry-pilot losses, and translation normalisation.
+the pose loss (eq. 10), ablation and symmetry-pilot losses in one registry (``LOSSES``), and translation
+normalisation.
 
 Conventions: rotations act on column vectors (x' = R x + t); the 6D representation is the first two
 columns of R; quaternions are scalar-first (w, x, y, z); all functions take arbitrary batch dims.
@@ -15,10 +16,13 @@ from .euler_codec import (
     wrap_angles,
 )
 from .losses import (
+    LOSSES,
+    LossOptions,
     log_tangent_loss,
     orthonormality_regularizer,
     point_pose_loss,
     pose_loss,
+    training_loss,
     translation_error,
 )
 from .normalize import TranslationNormalizer
@@ -37,12 +41,13 @@ from .rotation import (
 from .symmetry import (
     add_distances,
     symmetric_geodesic_distance,
-    symmetric_rotation_loss,
     symmetry_tensors,
     transform_points,
 )
 
 __all__ = [
+    "LOSSES",
+    "LossOptions",
     "TranslationNormalizer",
     "add_distances",
     "cholesky_factor_to_pose",
@@ -68,8 +73,8 @@ __all__ = [
     "rotation_to_quaternion",
     "skew",
     "symmetric_geodesic_distance",
-    "symmetric_rotation_loss",
     "symmetry_tensors",
+    "training_loss",
     "transform_points",
     "translation_error",
     "valid_6d",

@@ -1,16 +1,26 @@
 """Training losses: the pose loss of eq. 10 (optionally up to symmetries), the point loss of the symmetry
-pilot and the log-tangent loss of ablation C (supplementary B)."""
+pilot and the log-tangent loss of ablation C (supplementary B), and :data:`LOSSES`, the one registry the
+trainer picks from: ``LOSSES[kind](prediction, target, options) -> {"loss": total, other logged parts}``.
+
+Adding a loss: a function of that signature, one entry in :data:`LOSSES`, and its name in the config's
+``loss.kind`` choices.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from functools import partial
 
 import torch
 
 from cov2pose.spd import logeig
 
 from ._checks import check_trailing_shape
+from .cholesky_codec import encode_pose
+from .normalize import TranslationNormalizer
 from .rotation import geodesic_distance
+from .symmetry import add_distances, symmetric_geodesic_distance
 
 
 def orthonormality_regularizer(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -87,8 +97,6 @@ def point_pose_loss(
     weight * the 6D regulariser, batch means. t, t_gt and points in one unit (mm); ``scale`` (the object's
     diameter) makes the loss unitless, comparable with eq. 10's. Returns "loss", "points", "regularizer".
     """
-    from .symmetry import add_distances
-
     distance = add_distances(R, t, R_gt, t_gt, points, symmetric).mean() / scale
     regularizer = orthonormality_regularizer(u, v).mean()
     return {"loss": distance + weight * regularizer, "points": distance, "regularizer": regularizer}
@@ -110,3 +118,105 @@ def log_tangent_loss(Z: torch.Tensor, Z_gt: torch.Tensor) -> torch.Tensor:
         raise ValueError(f"Z_gt: expected shape (..., {Z.shape[-2]}, {Z.shape[-1]}), got {tuple(Z_gt.shape)}")
     diff = logeig(Z) - logeig(Z_gt)
     return (diff * diff).sum((-2, -1)).mean()
+
+
+@dataclass(frozen=True)
+class LossOptions:
+    """What a loss needs besides the prediction and the target.
+
+    Args:
+        normalizer: the training split's :class:`TranslationNormalizer`; the network predicts normalised t.
+        weight: lambda of eq. 10, the factor of the 6D orthonormality regulariser (1e-3 in the paper).
+        symmetry_rotations: (K, 3, 3) discrete symmetries of the object, K >= 0 ("symmetric").
+        symmetry_axis: (3,) axis of a continuous symmetry, or None ("symmetric").
+        points: (P, 3) model points in t's unit ("points").
+        diameter: the object's diameter in t's unit, the point loss's scale ("points").
+        symmetric: ADD-S (nearest points) instead of ADD ("points").
+    """
+
+    normalizer: TranslationNormalizer
+    weight: float = 1e-3
+    symmetry_rotations: torch.Tensor | None = None
+    symmetry_axis: torch.Tensor | None = None
+    points: torch.Tensor | None = None
+    diameter: float | None = None
+    symmetric: bool = False
+
+
+# prediction: the head's dict ("R" (B, 3, 3), "t" (B, 3) normalised, "u", "v" (B, 3) or None, "spd");
+# target: {"R": (B, 3, 3), "t": (B, 3) in the dataset's unit}.
+Loss = Callable[[Mapping[str, torch.Tensor | None], Mapping[str, torch.Tensor], LossOptions], dict]
+
+
+def _paper(prediction, target, options: LossOptions) -> dict[str, torch.Tensor]:
+    """Eq. 10 on the normalised translation."""
+    R, t = prediction["R"], prediction["t"]
+    R_gt, t_gt = target["R"].to(R.dtype), options.normalizer.normalize(target["t"]).to(t.dtype)
+    return pose_loss(R, t, prediction["u"], prediction["v"], R_gt, t_gt, weight=options.weight)
+
+
+def _symmetric(prediction, target, options: LossOptions) -> dict[str, torch.Tensor]:
+    """Eq. 10 with the rotation error taken up to the object's symmetries."""
+    R, t = prediction["R"], prediction["t"]
+    R_gt, t_gt = target["R"].to(R.dtype), options.normalizer.normalize(target["t"]).to(t.dtype)
+    error = partial(
+        symmetric_geodesic_distance, symmetries=options.symmetry_rotations, axis=options.symmetry_axis
+    )
+    return pose_loss(R, t, prediction["u"], prediction["v"], R_gt, t_gt, options.weight, error)
+
+
+def _points(prediction, target, options: LossOptions) -> dict[str, torch.Tensor]:
+    """ADD(-S) over the diameter, on the translation in the dataset's unit."""
+    if options.points is None or not options.diameter:
+        raise ValueError("loss.kind=points needs the object's model points and diameter")
+    t = options.normalizer.denormalize(prediction["t"].float())
+    u, v = prediction["u"], prediction["v"]
+    return point_pose_loss(
+        prediction["R"],
+        t,
+        u,
+        v,
+        target["R"],
+        target["t"],
+        options.points,
+        options.symmetric,
+        options.diameter,
+        options.weight,
+    )
+
+
+def _log_tangent(prediction, target, options: LossOptions) -> dict[str, torch.Tensor]:
+    """Ablation C: trained on the SPD output; the decoded pose's errors are logged, not trained on."""
+    Z = prediction["spd"]
+    R, t = prediction["R"], prediction["t"]
+    t_gt = options.normalizer.normalize(target["t"])
+    with torch.autocast(device_type=Z.device.type, enabled=False):  # the SPD part in the head's dtype
+        loss = log_tangent_loss(Z, encode_pose(target["R"].to(Z.dtype), t_gt.to(Z.dtype)))
+    with torch.no_grad():
+        rotation = geodesic_distance(R, target["R"].to(R.dtype)).mean()
+        translation = translation_error(t, t_gt.to(t.dtype)).mean()
+    return {"loss": loss.to(R.dtype), "rotation": rotation, "translation": translation}
+
+
+def _without_6d(prediction, target, options: LossOptions) -> dict[str, torch.Tensor]:
+    """Eq. 10 without its regulariser, for a head with no 6D output (the Euler SPD(3) variant)."""
+    R, t = prediction["R"], prediction["t"]
+    rotation = geodesic_distance(R, target["R"].to(R.dtype)).mean()
+    translation = translation_error(t, options.normalizer.normalize(target["t"]).to(t.dtype)).mean()
+    return {"loss": rotation + translation, "rotation": rotation, "translation": translation}
+
+
+LOSSES: dict[str, Loss] = {
+    "pose": _paper,  # eq. 10, the paper's
+    "symmetric": _symmetric,  # eq. 10 up to the object's symmetries (the symmetry pilot)
+    "points": _points,  # ADD(-S) / diameter + lambda * regulariser (the symmetry pilot)
+    "log_tangent": _log_tangent,  # ablation C
+    "pose_without_6d": _without_6d,  # supplementary C's Euler head
+}
+
+
+def training_loss(kind: str) -> Loss:
+    """The registered loss ``kind`` (a :data:`LOSSES` key); ValueError naming the known ones otherwise."""
+    if kind not in LOSSES:
+        raise ValueError(f"loss kind {kind!r}: expected one of {', '.join(sorted(LOSSES))}")
+    return LOSSES[kind]

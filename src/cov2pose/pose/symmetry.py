@@ -1,10 +1,10 @@
 """Point-based pose errors and the losses of the symmetry pilot study (supplementary, "Pilot study on
 symmetry handling").
 
-:func:`add_distances` is the differentiable ADD / ADD-S (validation computes ADD(-S) with it; its batch mean
-is the pilot's point-matching loss); :func:`symmetric_rotation_loss` is the pilot's symmetry-aware rotation
-loss. Both need information Cov2Pose does not otherwise use (model points, symmetry annotations), so neither
-is the default training loss.
+:func:`add_distances` is the differentiable ADD / ADD-S (validation computes ADD(-S) with it; its batch
+mean is the pilot's point-matching loss); :func:`symmetric_geodesic_distance` is the pilot's symmetry-aware
+rotation error. Both need information Cov2Pose does not otherwise use (model points, symmetry annotations),
+so neither is in the default training loss (``cov2pose.pose.LOSSES``: "points", "symmetric").
 """
 
 from __future__ import annotations
@@ -109,10 +109,3 @@ def symmetric_geodesic_distance(
     # atan2(|p x q|, p . q): accurate and with a bounded gradient at 0, as geodesic_distance
     cross = torch.linalg.vector_norm(torch.linalg.cross(predicted.expand_as(target), target), dim=-1)
     return torch.atan2(cross, (predicted * target).sum(-1)).min(dim=-1).values
-
-
-def symmetric_rotation_loss(
-    R: torch.Tensor, R_gt: torch.Tensor, symmetries: torch.Tensor, axis: torch.Tensor | None = None
-) -> torch.Tensor:
-    """Symmetry-aware rotation loss (GDR-Net style): :func:`symmetric_geodesic_distance`, batch mean."""
-    return symmetric_geodesic_distance(R, R_gt, symmetries, axis).mean()

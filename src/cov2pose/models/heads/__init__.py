@@ -20,29 +20,33 @@ import torch
 from cov2pose._typed_config import check_ints
 from cov2pose.models.heads.base import PoseHead, auto_spd_dims, check_spd_dims
 from cov2pose.models.heads.euclidean import CovarianceMLPHead, GlobalPoolMLPHead
-from cov2pose.models.heads.spd import EulerSPDHead, LogTangentHead, SPDPoseHead
+from cov2pose.models.heads.spd import EulerSPDHead, SPDPoseHead
 
 # name -> (class, covariance, SPD output size, features it needs)
 _SPD_HEADS = {
     "spd": (SPDPoseHead, "spatial", 4, "map"),
     "channel_spd": (SPDPoseHead, "channel", 4, "map"),
-    "log_tangent": (LogTangentHead, "spatial", 4, "map"),
+    "log_tangent": (SPDPoseHead, "spatial", 4, "map"),
     "euler_spd": (EulerSPDHead, "spatial", 3, "map"),
     "token_spd": (SPDPoseHead, "token", 4, "tokens"),
 }
 HEAD_NAMES = (*_SPD_HEADS, "mlp", "gap_mlp")
+# heads trained on a loss of their own under loss.kind=pose: ablation C on the log-tangent space, the Euler
+# head without the 6D regulariser (it has no 6D output); keys of cov2pose.pose.LOSSES
+OWN_LOSSES = {"log_tangent": "log_tangent", "euler_spd": "pose_without_6d"}
 
 __all__ = [
     "HEAD_NAMES",
+    "OWN_LOSSES",
     "CovarianceMLPHead",
     "EulerSPDHead",
     "GlobalPoolMLPHead",
-    "LogTangentHead",
     "PoseHead",
     "SPDPoseHead",
     "auto_spd_dims",
     "build_head",
     "covariance_size",
+    "head_loss",
 ]
 
 
@@ -58,6 +62,11 @@ def covariance_size(name: str, feature_shape: tuple[int, ...], pool_to=None) -> 
     raise ValueError(f"head {name!r} pools no covariance")
 
 
+def head_loss(kind: str, head: str) -> str:
+    """The ``cov2pose.pose.LOSSES`` key that trains ``head`` under the config's ``loss.kind``."""
+    return OWN_LOSSES.get(head, kind) if kind == "pose" else kind
+
+
 def build_head(
     name: str,
     feature_shape: tuple[int, ...],
@@ -69,11 +78,10 @@ def build_head(
     dtype: torch.dtype = torch.float32,
     cov_normalize: str | None = None,
     mlp_hidden: int = 256,
-    regularizer_weight: float = 1e-3,
 ) -> PoseHead:
     """Build head ``name`` for backbone features of ``feature_shape``: (C, h, w) for a CNN map, (T, D) for
-    ViT tokens. ``spd_dims=None`` picks sizes with :func:`auto_spd_dims`; ``regularizer_weight`` is lambda of
-    the pose loss (eq. 10); ``reeig=False`` builds the SPD heads without ReEig. Checks what depends on the
+    ViT tokens. ``spd_dims=None`` picks sizes with :func:`auto_spd_dims`; ``reeig=False`` builds the SPD heads
+    without ReEig. Checks what depends on the
     features (N, map or tokens); :class:`ModelConfig` checks the rest.
     """
     if name not in HEAD_NAMES:
@@ -81,15 +89,11 @@ def build_head(
     kind = "map" if len(feature_shape) == 3 else "tokens"
     if name == "gap_mlp":
         channels = feature_shape[0] if kind == "map" else feature_shape[-1]
-        return GlobalPoolMLPHead(
-            channels, hidden=mlp_hidden, dtype=dtype, regularizer_weight=regularizer_weight
-        )
+        return GlobalPoolMLPHead(channels, hidden=mlp_hidden, dtype=dtype)
     pool_to = _check_fits_features(name, kind, pool_to)
     n = covariance_size(name, feature_shape, pool_to)
     if name == "mlp":
-        return CovarianceMLPHead(
-            n, hidden=mlp_hidden, pool_to=pool_to, dtype=dtype, regularizer_weight=regularizer_weight
-        )
+        return CovarianceMLPHead(n, hidden=mlp_hidden, pool_to=pool_to, dtype=dtype)
     cls, covariance, out_dim, _ = _SPD_HEADS[name]
     what = {
         "spatial": "h * w of the feature map" + (" after pool_to" if pool_to else ""),
@@ -109,7 +113,6 @@ def build_head(
         eps=reeig_eps,
         dtype=dtype,
         cov_normalize=cov_normalize,
-        regularizer_weight=regularizer_weight,
         rectify=reeig,
     )
 

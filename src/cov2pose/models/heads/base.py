@@ -22,7 +22,7 @@ import torch
 from torch import Tensor, nn
 
 from cov2pose._typed_config import check_ints
-from cov2pose.pose import pose_loss, rotation_from_6d, valid_6d
+from cov2pose.pose import rotation_from_6d, valid_6d
 
 OUTPUT_DTYPE = torch.float32
 
@@ -80,17 +80,16 @@ class PoseHead(nn.Module):
     """Base class of the pose heads; see the module docstring for the pool -> reduce -> decode steps.
 
     Subclasses set ``input_kind`` ("map": (B, C, h, w) features, "tokens": (B, T, D), "any") and implement
-    ``pool``, ``reduce`` and ``decode``; ``compute_loss`` defaults to the paper's pose loss (eq. 10).
+    ``pool``, ``reduce`` and ``decode``. Heads only predict: the loss is ``cov2pose.pose.LOSSES``'s.
     """
 
     input_kind = "map"
 
-    def __init__(self, dtype: torch.dtype = torch.float32, regularizer_weight: float = 1e-3):
+    def __init__(self, dtype: torch.dtype = torch.float32):
         super().__init__()
         if dtype not in (torch.float32, torch.float64):
             raise ValueError(f"head dtype must be torch.float32 or torch.float64, got {dtype}")
         self.dtype = dtype
-        self.regularizer_weight = regularizer_weight
 
     def pool(self, features: Tensor) -> Tensor:
         raise NotImplementedError
@@ -105,12 +104,6 @@ class PoseHead(nn.Module):
         """features (B, C, h, w) or (B, T, D) -> dict with "R", "t", "u", "v", "spd" and "valid" (B,) bool:
         False where the rotation is the fallback of a degenerate 6D output (``cov2pose.pose.valid_6d``)."""
         return self.decode(self.reduce(self.pool(features)))
-
-    def compute_loss(self, out: dict, R_gt: Tensor, t_gt_norm: Tensor) -> dict[str, Tensor]:
-        """Eq. 10 on the decoded pose: {"loss", "rotation", "translation", "regularizer"} (batch means)."""
-        R_gt, t_gt_norm = R_gt.to(out["R"].dtype), t_gt_norm.to(out["t"].dtype)
-        weight = self.regularizer_weight
-        return pose_loss(out["R"], out["t"], out["u"], out["v"], R_gt, t_gt_norm, weight=weight)
 
     @property
     def reeig_layers(self) -> list[nn.Module]:

@@ -30,9 +30,8 @@ class CovarianceMLPHead(PoseHead):
         hidden: int = 256,
         pool_to: tuple[int, int] | None = None,
         dtype: torch.dtype = torch.float32,
-        regularizer_weight: float = 1e-3,
     ):
-        super().__init__(dtype=dtype, regularizer_weight=regularizer_weight)
+        super().__init__(dtype=dtype)
         self.n = n
         self.pool_to = tuple(pool_to) if pool_to is not None else None
         rows, cols = torch.triu_indices(n, n)
@@ -70,9 +69,8 @@ class GlobalPoolMLPHead(PoseHead):
         channels: int,
         hidden: int = 256,
         dtype: torch.dtype = torch.float32,
-        regularizer_weight: float = 1e-3,
     ):
-        super().__init__(dtype=dtype, regularizer_weight=regularizer_weight)
+        super().__init__(dtype=dtype)
         self.mlp = _mlp(channels, hidden, dtype)
 
     def pool(self, features: Tensor) -> Tensor:

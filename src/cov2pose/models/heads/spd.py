@@ -2,8 +2,8 @@
 
 ``SPDPoseHead`` is the paper's head ("spd": spatial covariance over the h * w positions) and, with another
 ``covariance`` choice, ablation B ("channel_spd": C x C channel covariance) and the ViT variant of
-supplementary F ("token_spd": T x T token covariance). ``LogTangentHead`` is ablation C, ``EulerSPDHead`` the
-SPD(3) Euler-angle variant of supplementary C.
+supplementary F ("token_spd": T x T token covariance); trained on another loss, ablation C ("log_tangent").
+``EulerSPDHead`` is the SPD(3) Euler-angle variant of supplementary C.
 """
 
 from __future__ import annotations
@@ -15,14 +15,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from cov2pose.models.heads.base import OUTPUT_DTYPE, PoseHead, full_precision
-from cov2pose.pose import (
-    decode_pose,
-    decode_pose_euler,
-    encode_pose,
-    geodesic_distance,
-    log_tangent_loss,
-    valid_6d,
-)
+from cov2pose.pose import decode_pose, decode_pose_euler, valid_6d
 from cov2pose.spd import SPDNet, channel_covariance, spatial_covariance, token_covariance
 
 COVARIANCES = {"spatial": spatial_covariance, "channel": channel_covariance, "token": token_covariance}
@@ -54,10 +47,9 @@ class SPDPoseHead(PoseHead):
         eps: float = 1e-4,
         dtype: torch.dtype = torch.float32,
         cov_normalize: str | None = None,
-        regularizer_weight: float = 1e-3,
         rectify: bool = True,
     ):
-        super().__init__(dtype=dtype, regularizer_weight=regularizer_weight)
+        super().__init__(dtype=dtype)
         if covariance not in COVARIANCES:
             raise ValueError(f"covariance must be one of {sorted(COVARIANCES)}, got {covariance!r}")
         if cov_normalize not in (None, "trace"):
@@ -123,28 +115,11 @@ class SPDPoseHead(PoseHead):
         return f"covariance={self.covariance!r}{pool}, dtype={self.dtype}{norm}"
 
 
-class LogTangentHead(SPDPoseHead):
-    """Ablation C: the same SPD head, trained by |LogEig(Z) - LogEig(encode_pose(R_gt, t_gt))|_F^2.
-
-    At inference the SPD output is still decoded with the Cholesky codec to give a pose.
-    """
-
-    def compute_loss(self, out: dict, R_gt: Tensor, t_gt_norm: Tensor) -> dict[str, Tensor]:
-        Z = out["spd"]
-        with full_precision(Z.device):
-            Z_gt = encode_pose(R_gt.to(Z.dtype), t_gt_norm.to(Z.dtype))
-            loss = log_tangent_loss(Z, Z_gt)
-        R_gt, t_gt_norm = R_gt.to(out["R"].dtype), t_gt_norm.to(out["t"].dtype)
-        with torch.no_grad():  # logged only, not trained on
-            rotation = geodesic_distance(out["R"], R_gt).mean()
-            translation = torch.linalg.vector_norm(out["t"] - t_gt_norm, dim=-1).mean()
-        return {"loss": loss.to(OUTPUT_DTYPE), "rotation": rotation, "translation": translation}
-
-
 class EulerSPDHead(SPDPoseHead):
     """Supplementary C: SPDNet down to 3 x 3, decoded as Euler angles + t (``decode_pose_euler``).
 
-    Loss: geodesic(R, R_gt) + |t - t_gt| (eq. 10 without the 6D regulariser, which has nothing to act on).
+    Trained by geodesic(R, R_gt) + |t - t_gt| (``LOSSES["pose_without_6d"]``: eq. 10 without the 6D
+    regulariser, which has nothing to act on).
     """
 
     def decode(self, reduced: Tensor) -> dict[str, Tensor | None]:
@@ -159,9 +134,3 @@ class EulerSPDHead(SPDPoseHead):
             "spd": reduced,
             "valid": valid,
         }
-
-    def compute_loss(self, out: dict, R_gt: Tensor, t_gt_norm: Tensor) -> dict[str, Tensor]:
-        R_gt, t_gt_norm = R_gt.to(out["R"].dtype), t_gt_norm.to(out["t"].dtype)
-        rotation = geodesic_distance(out["R"], R_gt).mean()
-        translation = torch.linalg.vector_norm(out["t"] - t_gt_norm, dim=-1).mean()
-        return {"loss": rotation + translation, "rotation": rotation, "translation": translation}
