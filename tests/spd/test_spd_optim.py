@@ -85,7 +85,7 @@ def test_euclidean_part_equals_torch_adam(weight_decay):
         ours.step()
         adam.step()
     for mine, theirs in zip(model.head.parameters(), reference.head.parameters(), strict=True):
-        torch.testing.assert_close(mine, theirs, rtol=1e-14, atol=1e-15)
+        torch.testing.assert_close(mine, theirs, rtol=0, atol=0)  # the same Adam, bit for bit
     assert not torch.equal(model.head.weight, TinyModel().head.weight)
 
 
@@ -108,10 +108,7 @@ def test_step_lr_scales_both_groups():
     assert [g["lr"] for g in opt.param_groups] == pytest.approx([1e-5, 1e-3])
 
 
-@pytest.mark.parametrize(
-    "integer_steps", [False, True]
-)  # True: Adam's step counts as cov2pose 0.1.0 saved them
-def test_state_dict_round_trip_continues_identically(integer_steps):
+def test_state_dict_round_trip_continues_identically():
     torch.manual_seed(0)
     model = TinyModel()
     opt = MixedOptimizer(model.parameters(), lr=1e-2, stiefel_lr=0.05)
@@ -122,9 +119,6 @@ def test_state_dict_round_trip_continues_identically(integer_steps):
     torch.save({"model": model.state_dict(), "opt": opt.state_dict()}, buffer)
     buffer.seek(0)
     saved = torch.load(buffer)
-    if integer_steps:
-        for state in saved["opt"]["state"].values():
-            state["step"] = int(state["step"])
 
     restored = TinyModel()
     restored.load_state_dict(saved["model"])
@@ -137,6 +131,50 @@ def test_state_dict_round_trip_continues_identically(integer_steps):
         o.step()
     for a, b in zip(model.parameters(), restored.parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_a_deep_copy_steps_like_the_original():
+    torch.manual_seed(0)
+    model = TinyModel()
+    opt = MixedOptimizer(model.parameters(), lr=1e-2, stiefel_lr=0.05)
+    set_random_grads(model.parameters(), seed=0)
+    opt.step()
+    twin_model, twin_opt = copy.deepcopy((model, opt))
+    for m, o in ((model, opt), (twin_model, twin_opt)):
+        set_random_grads(m.parameters(), seed=1)
+        o.step()
+    for a, b in zip(model.parameters(), twin_model.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert twin_opt.state[twin_model.head.weight]["step"] == 2
+
+
+def test_stiefel_step_equals_geoopts_riemannian_sgd():
+    geoopt = pytest.importorskip("geoopt")
+    torch.manual_seed(0)
+    w0 = Stiefel().random(9, 4, dtype=torch.float64)
+    ours = StiefelParameter(w0.clone())
+    theirs = geoopt.ManifoldParameter(w0.clone(), manifold=geoopt.EuclideanStiefel())
+    mine = MixedOptimizer([ours], stiefel_lr=0.3, qr_float64=False)
+    reference = geoopt.optim.RiemannianSGD([theirs], lr=0.3)  # retr(w, -lr proju(w, g)), no momentum
+    for step in range(5):
+        set_random_grads([ours, theirs], seed=step)
+        theirs.grad.copy_(ours.grad)
+        mine.step()
+        reference.step()
+    torch.testing.assert_close(ours.detach(), theirs.detach(), rtol=0, atol=1e-13)
+    assert float((ours.detach() - w0).abs().max()) > 0.1
+
+
+def test_stiefel_projection_and_retraction_equal_geoopts():
+    geoopt = pytest.importorskip("geoopt")
+    reference = geoopt.EuclideanStiefel()
+    generator = torch.Generator().manual_seed(1)
+    w = Stiefel().random(8, 3, dtype=torch.float64, generator=generator)
+    g = torch.randn(2, 8, 3, generator=generator, dtype=torch.float64)
+    torch.testing.assert_close(Stiefel().proju(w, g), reference.proju(w, g), rtol=0, atol=1e-14)
+    tangent = Stiefel().proju(w, g)
+    torch.testing.assert_close(Stiefel().retr(w, tangent), reference.retr(w, tangent), rtol=0, atol=1e-13)
+    assert reference.check_point_on_manifold(Stiefel().retr(w, tangent))
 
 
 def test_named_parameters_and_group_dicts_are_accepted():

@@ -8,7 +8,6 @@ from typing import Any
 
 import torch
 from torch import Tensor
-from torch.optim.adam import adam
 
 from cov2pose.spd.stiefel import StiefelParameter
 
@@ -24,7 +23,7 @@ class MixedOptimizer(torch.optim.Optimizer):
     """Riemannian steps for StiefelParameters, Adam for everything else (supplementary A).
 
     Each parameter group given is split into a Euclidean group (``group["stiefel"] is False``, stepped by
-    torch's Adam with ``lr``, ``betas``, ``eps`` and L2 ``weight_decay``) and a Stiefel
+    a ``torch.optim.Adam`` with ``lr``, ``betas``, ``eps`` and L2 ``weight_decay``) and a Stiefel
     group (``group["stiefel"] is True``, ``group["lr"]`` set from ``stiefel_lr``) stepped by
 
         G_T = G - W sym(W^T G),   W <- qf(W - lr G_T)   with diag(R) > 0,
@@ -32,6 +31,9 @@ class MixedOptimizer(torch.optim.Optimizer):
     the QR in float64 when ``qr_float64``. Weight decay does not apply to Stiefel groups. Because both kinds
     of group keep their step size under ``"lr"``, every torch LR scheduler (``ReduceLROnPlateau`` included)
     scales both. A group dict may carry its own ``"stiefel_lr"``.
+
+    The Adam owns no copy of anything: its groups are this optimizer's Euclidean group dicts and its state is
+    this optimizer's state, so schedulers, ``state_dict`` and ``load_state_dict`` see one optimizer.
     """
 
     def __init__(
@@ -55,6 +57,7 @@ class MixedOptimizer(torch.optim.Optimizer):
         if len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
             raise ValueError(f"MixedOptimizer: betas must be two numbers in [0, 1), got {betas!r}")
         self._default_stiefel_lr = float(stiefel_lr)
+        self._adam: torch.optim.Adam | None = None  # made with the first Euclidean group
         defaults = dict(
             lr=lr,
             betas=tuple(betas),
@@ -78,10 +81,28 @@ class MixedOptimizer(torch.optim.Optimizer):
         euclidean = [p for p in params if not _is_stiefel(p)]
         stiefel = [p for p in params if _is_stiefel(p)]
         if euclidean or not stiefel:
-            super().add_param_group({**options, "params": euclidean, "stiefel": False})
+            group = {**options, "params": euclidean, "stiefel": False}
+            super().add_param_group(group)
+            self._adopt(group)
         if stiefel:
             stiefel_lr = param_group.get("stiefel_lr", self._default_stiefel_lr)
             super().add_param_group({**options, "params": stiefel, "lr": stiefel_lr, "stiefel": True})
+
+    def _adopt(self, group: dict[str, Any]) -> None:
+        """Hand a Euclidean group (the same dict) to the Adam, which then shares this optimizer's state."""
+        if self._adam is None:
+            self._adam = torch.optim.Adam([group], lr=group["lr"])
+        else:
+            self._adam.add_param_group(group)
+        self._adam.state = self.state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Also run by ``load_state_dict`` and unpickling, which make new group dicts: re-link the Adam."""
+        super().__setstate__(state)
+        self._adam = None
+        for group in self.param_groups:
+            if not group["stiefel"]:
+                self._adopt(group)
 
     @torch.no_grad()
     def step(self, closure: Callable[[], float] | None = None) -> float | None:
@@ -92,8 +113,8 @@ class MixedOptimizer(torch.optim.Optimizer):
         for group in self.param_groups:
             if group["stiefel"]:
                 self._stiefel_step(group)
-            else:
-                self._adam_step(group)
+        if self._adam is not None:
+            self._adam.step()
         return loss
 
     def _stiefel_step(self, group: dict[str, Any]) -> None:
@@ -105,42 +126,3 @@ class MixedOptimizer(torch.optim.Optimizer):
             manifold = param.manifold
             tangent = manifold.proju(param, param.grad)
             param.copy_(manifold.retr(param, -group["lr"] * tangent, float64=group["qr_float64"]))
-
-    def _adam_step(self, group: dict[str, Any]) -> None:
-        """torch's Adam update (``torch.optim.adam.adam``, what ``torch.optim.Adam`` runs) on the group."""
-        params, grads, exp_avgs, exp_avg_sqs, steps = [], [], [], [], []
-        for param in group["params"]:
-            if param.grad is None:
-                continue
-            if param.grad.is_sparse:
-                raise RuntimeError("MixedOptimizer does not support sparse gradients")
-            state = self.state[param]
-            if not state:
-                state["step"] = torch.tensor(0.0)
-                state["exp_avg"] = torch.zeros_like(param, memory_format=torch.preserve_format)
-                state["exp_avg_sq"] = torch.zeros_like(param, memory_format=torch.preserve_format)
-            elif not torch.is_tensor(state["step"]):  # a state saved by cov2pose 0.1.0 counts steps as an int
-                state["step"] = torch.tensor(float(state["step"]))
-            params.append(param)
-            grads.append(param.grad)
-            exp_avgs.append(state["exp_avg"])
-            exp_avg_sqs.append(state["exp_avg_sq"])
-            steps.append(state["step"])
-        if not params:
-            return
-        beta1, beta2 = group["betas"]
-        adam(
-            params,
-            grads,
-            exp_avgs,
-            exp_avg_sqs,
-            [],
-            steps,
-            amsgrad=False,
-            beta1=beta1,
-            beta2=beta2,
-            lr=group["lr"],
-            weight_decay=group["weight_decay"],
-            eps=group["eps"],
-            maximize=False,
-        )
