@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import io
 
+import geoopt  # dev extra: the reference Stiefel manifold
 import numpy as np
 import pytest
 import torch
@@ -149,7 +150,6 @@ def test_a_deep_copy_steps_like_the_original():
 
 
 def test_stiefel_step_equals_geoopts_riemannian_sgd():
-    geoopt = pytest.importorskip("geoopt")
     torch.manual_seed(0)
     w0 = Stiefel().random(9, 4, dtype=torch.float64)
     ours = StiefelParameter(w0.clone())
@@ -166,7 +166,6 @@ def test_stiefel_step_equals_geoopts_riemannian_sgd():
 
 
 def test_stiefel_projection_and_retraction_equal_geoopts():
-    geoopt = pytest.importorskip("geoopt")
     reference = geoopt.EuclideanStiefel()
     generator = torch.Generator().manual_seed(1)
     w = Stiefel().random(8, 3, dtype=torch.float64, generator=generator)
