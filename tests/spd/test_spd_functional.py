@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -240,3 +242,24 @@ def test_reeig_result_does_not_alias_its_input():
     y = reeig(x, EPS)
     y.add_(1.0)
     torch.testing.assert_close(x, with_spectrum([1.0, 2.0, 3.0], seed=24), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize(("dtype", "largest"), [(torch.float32, 88.8), (torch.float64, 709.8)])
+def test_expeig_refuses_an_exponential_that_overflows(dtype, largest):
+    below = torch.diag(torch.tensor([largest - 0.2, 1.0], dtype=dtype))
+    assert torch.isfinite(expeig(below)).all()
+    with pytest.raises(ValueError, match=r"expeig: the largest eigenvalue .* overflows to inf"):
+        expeig(torch.diag(torch.tensor([largest, 1.0], dtype=dtype)))
+
+
+@pytest.mark.parametrize(("dtype", "low"), [(torch.float32, -100.0), (torch.float64, -745.0)])
+def test_expeig_gradient_is_finite_where_the_small_exponential_underflows(dtype, low):
+    # diagonal X, all-ones upstream gradient: the gradient is the Loewner matrix of exp itself,
+    # F_ii = e^l_i and F_ij = (e^l_i - e^l_j) / (l_i - l_j); e^low is subnormal or 0 in the dtype
+    values = [low, 0.0, 1.5]
+    x = torch.diag(torch.tensor(values, dtype=dtype)).requires_grad_(True)
+    (grad,) = torch.autograd.grad(expeig(x).sum(), x)
+    expected = [
+        [math.exp(a) if a == b else (math.exp(a) - math.exp(b)) / (a - b) for b in values] for a in values
+    ]
+    torch.testing.assert_close(grad, torch.tensor(expected, dtype=dtype), rtol=1e-6, atol=0)

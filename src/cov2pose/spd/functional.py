@@ -104,16 +104,27 @@ class _Log(_Spectrum):
 class _Exp(_Spectrum):
     name = "expeig"
 
+    def check(self, eigenvalues: Tensor) -> None:
+        # Refused rather than clamped: a clamped exponential would be a silently wrong matrix.
+        limit = math.log(torch.finfo(eigenvalues.dtype).max)
+        largest = float(eigenvalues.max()) if eigenvalues.numel() > 0 else -math.inf
+        if not largest <= limit:
+            raise ValueError(
+                f"expeig: the largest eigenvalue {largest:.6g} exceeds log(max {eigenvalues.dtype}) = "
+                f"{limit:.6g}, so its exponential overflows to inf; scale the input down or use float64"
+            )
+
     def values(self, eigenvalues: Tensor) -> Tensor:
         return eigenvalues.exp()
 
     def loewner(self, eigenvalues: Tensor) -> Tensor:
-        # (e^hi - e^lo) / (hi - lo) = e^lo expm1(d) / d.
+        # (e^hi - e^lo) / (hi - lo) = e^hi (-expm1(-d)) / d: the second factor lies in (0, 1], so a very
+        # negative lo (e^lo subnormal or 0, e^d inf) cannot make 0 * inf; e^hi is finite after the check.
         lo, hi = _ordered_pairs(eigenvalues)
         d = hi - lo
         equal = d == 0
         safe_d = torch.where(equal, torch.ones_like(d), d)
-        return lo.exp() * torch.where(equal, torch.ones_like(d), torch.expm1(d) / safe_d)
+        return hi.exp() * torch.where(equal, torch.ones_like(d), -torch.expm1(-d) / safe_d)
 
 
 class _Sqrt(_Spectrum):
@@ -302,7 +313,11 @@ def logeig(x: Tensor) -> Tensor:
 
 
 def expeig(x: Tensor) -> Tensor:
-    """Matrix exponential of symmetric matrices: (..., n, n) -> U exp(diag(lambda)) U^T (..., n, n)."""
+    """Matrix exponential of symmetric matrices: (..., n, n) -> U exp(diag(lambda)) U^T (..., n, n).
+
+    Raises ValueError if an eigenvalue's exponential overflows the dtype (above ~88.7 in float32, ~709.8 in
+    float64).
+    """
     return _apply(x, _Exp())
 
 
