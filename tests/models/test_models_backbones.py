@@ -110,6 +110,27 @@ def test_hub_unreachable_fails_at_once_with_a_clear_message(monkeypatch, tmp_pat
     assert "resnet10t" in str(info.value)
 
 
+def test_hub_unreachable_reads_the_weights_from_the_local_hub_cache(monkeypatch, tmp_path):
+    import huggingface_hub.constants
+    import timm
+    from safetensors.torch import save_file
+
+    hub_id = timm.get_pretrained_cfg("resnet10t").hf_hub_id
+    snapshot = tmp_path / f"models--{hub_id.replace('/', '--')}" / "snapshots" / "0123abcd"
+    snapshot.mkdir(parents=True)
+    (snapshot.parent.parent / "refs").mkdir()
+    (snapshot.parent.parent / "refs" / "main").write_text("0123abcd")
+    torch.manual_seed(3)
+    weights = timm.create_model("resnet10t", pretrained=False).state_dict()
+    save_file(weights, str(snapshot / "model.safetensors"))  # the hub cache's layout, as a download leaves it
+    monkeypatch.setattr(backbones_module, "_hub_reachable", lambda *a, **k: False)
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path))
+    backbone = create_backbone("resnet10t", pretrained=True)
+    loaded = backbone.model.state_dict()
+    for key in ("conv1.0.weight", "layer4.0.conv2.weight"):
+        torch.testing.assert_close(loaded[key], weights[key], rtol=0, atol=0)
+
+
 class _FakeNHWCModel(nn.Module):
     """Stands in for timm models (Swin, ...) whose forward_features is channels-last (B, h, w, C)."""
 

@@ -123,13 +123,6 @@ class CambridgeLandmarksDataset(PoseSampleDataset):
             position=record.position.astype(np.float32),
         )
 
-    def positions_quaternions(self) -> tuple[np.ndarray, np.ndarray]:
-        """All camera centres (M, 3) and quaternions (M, 4), without reading images."""
-        return (
-            np.stack([r.position for r in self._records]),
-            np.stack([r.quaternion for r in self._records]),
-        )
-
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """World-to-camera rotations (M, 3, 3) and translations t = -R c (M, 3), without reading images."""
         quaternions = np.stack([r.quaternion for r in self._records])

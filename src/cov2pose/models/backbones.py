@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import difflib
 import socket
-from contextlib import nullcontext
 from pathlib import Path
-from unittest import mock
 
 import timm
 import torch
@@ -197,21 +195,44 @@ def _create_from_state_dict(architecture: str, state_dict: dict, source: str, ti
 
 
 def _create_from_hub(architecture: str, timm_kwargs: dict) -> nn.Module:
-    # Offline, huggingface_hub retries for about a minute before failing; probe first and then look in the
-    # local cache only.
-    offline = not _hub_reachable()
-    context = mock.patch("huggingface_hub.constants.HF_HUB_OFFLINE", True) if offline else nullcontext()
+    # Offline, huggingface_hub retries for about a minute before failing: probe first, and offline read the
+    # weights from the local hub cache (with the safe reader) instead of asking the hub.
+    if not _hub_reachable():
+        cached = _cached_hub_weights(architecture)
+        if cached is None:
+            where = (
+                "the model hub is not reachable from this machine and the weights are not in the local cache"
+            )
+            raise PretrainedWeightsUnavailable(_weights_unavailable(architecture, where))
+        return _create_from_state_dict(architecture, read_state_dict(cached), str(cached), timm_kwargs)
     try:
-        with context:
-            return timm.create_model(architecture, pretrained=True, **timm_kwargs)
+        return timm.create_model(architecture, pretrained=True, **timm_kwargs)
     except Exception as exc:
-        where = "the model hub is not reachable from this machine and the weights are not in the local cache"
-        raise PretrainedWeightsUnavailable(
-            f"cannot get pretrained weights for {architecture!r} from timm's hub "
-            f"({where if offline else type(exc).__name__ + ': ' + str(exc).splitlines()[0]}). "
-            "Pass a local weights file instead (model config 'weights: PATH', a .safetensors or .pth state "
-            "dict), use pretrained: false, or for EfficientNet-Lite0 use pretrained: imagenet-lite0."
-        ) from exc
+        where = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        raise PretrainedWeightsUnavailable(_weights_unavailable(architecture, where)) from exc
+
+
+def _weights_unavailable(architecture: str, where: str) -> str:
+    return (
+        f"cannot get pretrained weights for {architecture!r} from timm's hub ({where}). "
+        "Pass a local weights file instead (model config 'weights: PATH', a .safetensors or .pth state "
+        "dict), use pretrained: false, or for EfficientNet-Lite0 use pretrained: imagenet-lite0."
+    )
+
+
+def _cached_hub_weights(architecture: str) -> Path | None:
+    """The weights file of timm model ``architecture`` in the local Hugging Face hub cache, or None."""
+    from huggingface_hub import try_to_load_from_cache
+
+    cfg = timm.get_pretrained_cfg(architecture)
+    hub_id = getattr(cfg, "hf_hub_id", None) if cfg is not None else None
+    if not hub_id:
+        return None
+    for filename in ("model.safetensors", "pytorch_model.bin"):  # timm's two hub weight names
+        path = try_to_load_from_cache(hub_id, filename)
+        if isinstance(path, str):
+            return Path(path)
+    return None
 
 
 def _hub_reachable(host: str = "huggingface.co", timeout: float = 2.0) -> bool:
