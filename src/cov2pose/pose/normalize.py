@@ -29,10 +29,14 @@ class TranslationNormalizer:
     Args:
         t_min, t_range: optional already known statistics (3 floats each); otherwise call :meth:`fit`.
 
-    Example:
-        >>> norm = TranslationNormalizer().fit(train_t)     # (M, 3)
-        >>> target = norm.normalize(t_gt)                   # torch or numpy, (..., 3)
-        >>> t_pred_mm = norm.denormalize(net_t)
+    Example (percentiles 0 and 100: the plain min and max of three training translations):
+        >>> import torch
+        >>> train_t = torch.tensor([[0.0, -50.0, 400.0], [100.0, 50.0, 600.0], [20.0, 0.0, 500.0]])
+        >>> norm = TranslationNormalizer(low_percentile=0, high_percentile=100).fit(train_t)  # (M, 3)
+        >>> norm.normalize(torch.tensor([[50.0, 0.0, 500.0]]))  # torch or numpy, (..., 3)
+        tensor([[0.5000, 0.5000, 0.5000]])
+        >>> norm.denormalize(torch.tensor([[1.0, 0.0, 0.25]]))
+        tensor([[100., -50., 450.]])
     """
 
     def __init__(self, t_min=None, t_range=None, low_percentile: float = 1.0, high_percentile: float = 99.0):
