@@ -52,8 +52,7 @@ def synthesise_once(cfg: Config, data_dir: Path, progress: bool) -> bool:
     generate_dataset(
         data_dir, cfg.synth.spec(cfg.seed), workers=cfg.synth.workers, overwrite=True, progress=progress
     )
-    write_text_atomic(stamp, json.dumps(settings, indent=2) + "
-")
+    write_text_atomic(stamp, json.dumps(settings, indent=2) + "\n")
     return True
 
 
