@@ -21,6 +21,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("cov2pose.engine.cli_train", "train a Cov2Pose model from a YAML config"),
     "evaluate": ("cov2pose.engine.cli_evaluate", "evaluate a checkpoint on a dataset split"),
     "predict": ("cov2pose.engine.cli_predict", "predict poses for images without ground truth"),
+    "export": (
+        "cov2pose.engine.cli_export",
+        "write a checkpoint as a torch.export program (.pt2) that runs without cov2pose",
+    ),
     "demo": ("cov2pose.engine.cli_demo", "synthesise data, train, evaluate: the whole pipeline on the CPU"),
     "benchmark": (
         "cov2pose.engine.cli_benchmark",

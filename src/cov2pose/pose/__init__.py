@@ -5,7 +5,13 @@ Conventions: rotations act on column vectors (x' = R x + t); the 6D representati
 columns of R; quaternions are scalar-first (w, x, y, z); all functions take arbitrary batch dims.
 """
 
-from .cholesky_codec import cholesky_factor_to_pose, decode_pose, encode_pose, pose_to_cholesky_factor
+from .cholesky_codec import (
+    cholesky_factor_to_pose,
+    decode_pose,
+    encode_pose,
+    factor_to_pose_unchecked,
+    pose_to_cholesky_factor,
+)
 from .euler_codec import (
     decode_pose_euler,
     encode_pose_euler,
@@ -46,6 +52,7 @@ __all__ = [
     "TranslationNormalizer",
     "add_distances",
     "cholesky_factor_to_pose",
+    "factor_to_pose_unchecked",
     "decode_pose",
     "decode_pose_euler",
     "encode_pose",

@@ -49,10 +49,17 @@ def cholesky_factor_to_pose(L: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor
     Returns R (..., 3, 3) = Gram-Schmidt(u, v), t (..., 3) = log diag(L)[:3], and the raw u, v (..., 3).
     """
     check_trailing_shape(L, (4, 4), "L")
-    diag = torch.diagonal(L, dim1=-2, dim2=-1)[..., :3]
-    if bool((diag <= 0).any()):
+    if bool((torch.diagonal(L, dim1=-2, dim2=-1)[..., :3] <= 0).any()):
         raise ValueError("L: expected a lower-triangular (..., 4, 4) factor with a positive diagonal")
-    t = torch.log(diag)
+    return factor_to_pose_unchecked(L)
+
+
+def factor_to_pose_unchecked(
+    L: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`cholesky_factor_to_pose` without the check of the diagonal: no data-dependent branch, so that
+    ``torch.export`` can trace it (a non-positive diagonal gives a non-finite t instead of an error)."""
+    t = torch.log(torch.diagonal(L, dim1=-2, dim2=-1)[..., :3])
     u = torch.stack([L[..., i, j] for i, j in _U_INDEX], dim=-1)
     v = torch.stack([L[..., i, j] for i, j in _V_INDEX], dim=-1)
     return rotation_from_6d(u, v), t, u, v
