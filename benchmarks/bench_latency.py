@@ -4,6 +4,11 @@
    (efficientnet_lite0, 256 x 256 -> 8 x 8 x 1280, N = 64) at batch 1 and 8, with the SPD head in float32 and
    float64, and the same network with the first-order baseline head (global average pool + MLP): the ratio
    column is the network's total time over the baseline network's total time, measured in the same run.
+3. ``cov2pose predict``'s whole path per image (PNG decode, resize + normalisation, network, pose
+   de-normalisation into results rows) for the demo's model (Lite0, 256 x 192 images) and the paper's B6
+   (528 x 528 input from 640 x 480 images), at batch 1 and 8, through the eager checkpoint (the predict
+   code itself) and through the ``cov2pose export`` program (.pt2) of the same checkpoint; the ratio is
+   exported over eager, in the same run.
 2. Supplementary E's table: covariance pooling and SPD head time at H x W = 8^2, 17^2, 25^2 (C = 2304), next
    to the paper's A100 numbers; "head" runs the code as it is (ReEig's Cholesky shortcut skips the
    eigendecomposition when no eigenvalue needs lifting), "head, always eigh" forces one eigendecomposition per
@@ -12,13 +17,16 @@
 Random initialisation (timing only). Times are the best of N repetitions (the least disturbed on a shared
 machine); ``--clock cpu`` uses process CPU time instead of wall time (it sums the threads).
 
-Run: OMP_NUM_THREADS=2 python benchmarks/bench_latency.py [--quick] [--clock cpu] [--part split|resolution]
+Run: OMP_NUM_THREADS=2 python benchmarks/bench_latency.py [--quick] [--clock cpu]
+     [--part split|resolution|predict]
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
+from pathlib import Path
 
 import timing
 import torch
@@ -122,10 +130,118 @@ def supplementary_table(quick: bool) -> None:
     print("  ('head' includes the decode; paper: CovPool / SPD head per image on an A100 GPU)")
 
 
+PREDICT_CONFIGS = (("demo", "demo", (192, 256)), ("paper", "lmo", (480, 640)))  # label, config, image (H, W)
+
+
+def random_checkpoint(config_name: str, image_size: tuple[int, int], folder: Path) -> Path:
+    """A checkpoint of the config's network with random weights (no download), as ``cov2pose train`` saves."""
+    from cov2pose.engine.checkpoint import save_pose_model
+    from cov2pose.engine.config import load_config
+    from cov2pose.models import build_model
+
+    cfg = load_config(config_name, ["model.pretrained=false", "model.weights=null"])
+    torch.manual_seed(0)
+    model = build_model(cfg.model.network()).eval()
+    height, width = image_size
+    meta = {
+        "obj_id": 1,
+        "dataset": "synthetic",
+        "K": [[500.0, 0.0, width / 2], [0.0, 500.0, height / 2], [0.0, 0.0, 1.0]],
+        "image_size": [height, width],
+        "input_size": list(model.input_size),
+        "config": cfg.to_dict(),
+        "model_config": model.config.to_dict(),
+        "normalizer": {"t_min": [-100.0, -100.0, 200.0], "t_range": [200.0, 200.0, 400.0]},
+    }
+    return save_pose_model(folder / f"{config_name}.safetensors", model, meta)
+
+
+def write_images(folder: Path, image_size: tuple[int, int], count: int) -> list[Path]:
+    """``count`` PNGs of smooth random colour fields with a little noise (they compress like renders)."""
+    import numpy as np
+    from PIL import Image
+
+    rng = np.random.default_rng(0)
+    height, width = image_size
+    paths = []
+    for index in range(count):
+        blocks = rng.integers(0, 256, (height // 16 + 1, width // 16 + 1, 3), dtype=np.uint8)
+        field = blocks.repeat(16, 0).repeat(16, 1)[:height, :width].astype(np.int16)
+        noisy = np.clip(field + rng.integers(-4, 5, field.shape), 0, 255).astype(np.uint8)
+        paths.append(folder / f"{index:06d}.png")
+        Image.fromarray(noisy).save(paths[-1])
+    return paths
+
+
+def eager_path_times(predictor, paths: list[Path], repeats: int) -> dict[str, float]:
+    """Seconds of ``cov2pose predict``'s chunk (``_predict_chunk``) on ``paths`` and of its steps."""
+    from cov2pose.engine.prediction import _predict_chunk, read_image_checked
+
+    total = best_time(lambda: _predict_chunk(predictor, paths, 0, None), repeats, warmup=1)
+    decode = best_time(lambda: [read_image_checked(p, predictor.image_size) for p in paths], repeats)
+    images = [read_image_checked(p, predictor.image_size) for p in paths]
+    preprocess = best_time(lambda: torch.stack([predictor.to_input(im) for im in images]), repeats)
+    x = torch.stack([predictor.to_input(im) for im in images])
+    network = best_time(lambda: predictor.model(x), repeats)
+    rest = max(total - decode - preprocess - network, 0.0)
+    return {"decode": decode, "preprocess": preprocess, "network": network, "rest": rest, "total": total}
+
+
+def exported_path_times(program, paths: list[Path], image_size, repeats: int) -> dict[str, float]:
+    """Seconds of the same images through the exported program: decode, then the program (uint8 in)."""
+    import numpy as np
+
+    from cov2pose.engine.prediction import read_image_checked
+
+    def decode():
+        return torch.from_numpy(np.stack([read_image_checked(p, image_size) for p in paths]))
+
+    total = best_time(lambda: program(decode()), repeats, warmup=1)
+    images = decode()
+    network = best_time(lambda: program(images), repeats)
+    return {"decode": max(total - network, 0.0), "network": network, "total": total}
+
+
+@torch.no_grad()
+def predict_path_table(quick: bool) -> None:
+    from cov2pose.engine.export import export_checkpoint
+    from cov2pose.engine.prediction import PosePredictor
+
+    print("\n3. cov2pose predict's whole path, ms per image, random init: eager checkpoint vs exported .pt2")
+    header = ("config", "batch", "path", "decode", "resize+norm", "network", "rest", "total", "vs eager")
+    print("  {:<6} {:>5} {:<8} {:>8} {:>11} {:>9} {:>7} {:>9} {:>9}".format(*header))
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        for label, config_name, image_size in PREDICT_CONFIGS:
+            checkpoint = random_checkpoint(config_name, image_size, folder)
+            tic = time.perf_counter()
+            export_checkpoint(checkpoint, folder / f"{config_name}.pt2")
+            print(f"  ({label}: export took {time.perf_counter() - tic:.0f} s)")
+            program = torch.export.load(folder / f"{config_name}.pt2").module()
+            predictor = PosePredictor(checkpoint)
+            (folder / config_name).mkdir()
+            paths = write_images(folder / config_name, image_size, 8)
+            for batch in (1, 8):
+                heavy = label == "paper" and batch == 8
+                repeats = 1 if heavy else (2 if quick else 3)
+                eager = eager_path_times(predictor, paths[:batch], repeats)
+                exported = exported_path_times(program, paths[:batch], image_size, repeats)
+                for name, row in (("eager", eager), ("exported", exported)):
+                    ms = {key: f"{1e3 * value / batch:.1f}" for key, value in row.items()}
+                    steps = (ms["decode"], ms.get("preprocess", "-"), ms["network"], ms.get("rest", "-"))
+                    print(
+                        f"  {label:<6} {batch:>5} {name:<8} {steps[0]:>8} {steps[1]:>11} {steps[2]:>9} "
+                        f"{steps[3]:>7} {ms['total']:>9} {row['total'] / eager['total']:8.2f}x"
+                    )
+    print("  (eager: the predict code itself; 'rest' = de-normalisation and results rows; exported: the")
+    print("   program takes the decoded uint8 images and does resize, normalisation and pose decode itself)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
-    parser.add_argument("--part", choices=("all", "split", "resolution"), default="all", help="1, 2 or both")
+    parts = ("all", "split", "resolution", "predict")
+    parser.add_argument("--part", choices=parts, default="all", help="1, 2, 3 or all")
     timing.add_clock_arguments(parser)
     args = parser.parse_args()
     global CLOCK
@@ -136,6 +252,8 @@ def main() -> None:
         latency_table(args.quick)
     if args.part in ("all", "resolution"):
         supplementary_table(args.quick)
+    if args.part in ("all", "predict"):
+        predict_path_table(args.quick)
     print(f"\n(total benchmark time {time.perf_counter() - t0:.0f} s)")
 
 
