@@ -128,3 +128,33 @@ def test_spdnet_traceable_matches_the_module():
     x = _spd_with_spectrum(spectra, seed=1)
     torch.testing.assert_close(spdnet_traceable(net, x), net(x), rtol=0, atol=1e-12)
     assert max(layer.last_lifted_fraction for layer in net.reeig_layers) > 0  # the lift was exercised
+
+
+class _Program:
+    """Stands in for an ExportedProgram: ``module()`` is the given callable."""
+
+    def __init__(self, forward):
+        self.forward = forward
+
+    def module(self):
+        return self.forward
+
+
+def test_export_check_refuses_a_program_with_other_poses():
+    from cov2pose.engine.export import _check_same_poses
+    from cov2pose.models import build_model
+    from cov2pose.models.exportable import ExportablePoseNetwork
+
+    torch.manual_seed(0)
+    model = build_model(
+        {"backbone": "efficientnet_lite0", "pretrained": False, "input_size": [64, 96]}
+    ).eval()
+    network = ExportablePoseNetwork(model, [-100.0, -100.0, 200.0], [200.0, 200.0, 400.0]).eval()
+    _check_same_poses(_Program(network), network, model)  # the traceable network is the eager one
+
+    def shifted(images):
+        R, t, valid = network(images)
+        return R, t + 0.01 * t.norm(dim=-1, keepdim=True), valid  # 1% of |t|: far beyond 1e-5
+
+    with pytest.raises(ValueError, match="poses differ from the checkpoint's"):
+        _check_same_poses(_Program(shifted), network, model)
