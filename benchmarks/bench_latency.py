@@ -4,21 +4,21 @@
    (efficientnet_lite0, 256 x 256 -> 8 x 8 x 1280, N = 64) at batch 1 and 8, with the SPD head in float32 and
    float64, and the same network with the first-order baseline head (global average pool + MLP): the ratio
    column is the network's total time over the baseline network's total time, measured in the same run.
+2. Supplementary E's table: covariance pooling and SPD head time at H x W = 8^2, 17^2, 25^2 (C = 2304), next
+   to the paper's A100 numbers; "head" runs the code as it is (ReEig's Cholesky shortcut skips the
+   eigendecomposition when no eigenvalue needs lifting), "head, always eigh" forces one eigendecomposition per
+   ReEig layer as a plain implementation would.
 3. ``cov2pose predict``'s whole path per image (PNG decode, resize + normalisation, network, pose
    de-normalisation into results rows) for the demo's model (Lite0, 256 x 192 images) and the paper's B6
    (528 x 528 input from 640 x 480 images), at batch 1 and 8, through the eager checkpoint (the predict
    code itself) and through the ``cov2pose export`` program (.pt2) of the same checkpoint; the ratio is
    exported over eager, in the same run.
-2. Supplementary E's table: covariance pooling and SPD head time at H x W = 8^2, 17^2, 25^2 (C = 2304), next
-   to the paper's A100 numbers; "head" runs the code as it is (ReEig's Cholesky shortcut skips the
-   eigendecomposition when no eigenvalue needs lifting), "head, always eigh" forces one eigendecomposition per
-   ReEig layer as a plain implementation would.
 
 Random initialisation (timing only). Times are the best of N repetitions (the least disturbed on a shared
 machine); ``--clock cpu`` uses process CPU time instead of wall time (it sums the threads).
 
 Run: OMP_NUM_THREADS=2 python benchmarks/bench_latency.py [--quick] [--clock cpu]
-     [--part split|resolution|predict]
+     [--part split|resolution|predict]   (part 3 on a shared machine: --threads 1 --clock cpu)
 """
 
 from __future__ import annotations
