@@ -23,6 +23,8 @@ from typing import Any
 
 import torch
 
+from cov2pose.engine.model_card import ModelCard
+
 EXPORT_SUFFIX = ".pt2"
 METADATA_NAME = "cov2pose.json"
 EXPORT_TOLERANCE = 1e-5  # on R entries, and on t relative to max(1, |t|)
@@ -45,25 +47,24 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path, *, overwrite: boo
     check_output_file(
         out, [checkpoint, source], overwrite=overwrite, input_suffixes=(".safetensors", ".ckpt")
     )
-    model, meta = load_pose_model(source)
+    model, card = load_pose_model(source)
     model.requires_grad_(False)  # the program's outputs then carry no autograd history
-    network = _exportable(model, meta)
+    network = _exportable(model, card)
     program = _trace(network)
     _check_same_poses(program, network, model)
-    card = program_card(network, meta, source)
+    program_info = program_card(network, card, source)
     with atomic_path(out) as tmp, open(tmp, "wb") as handle, warnings.catch_warnings():
         # torch's archive writer warns about weights that share storage (a view's base), all on the CPU here
         warnings.filterwarnings("ignore", message="No complete tensor found in the group")
-        torch.export.save(program, handle, extra_files={METADATA_NAME: json.dumps(card, indent=2)})
-    return card
+        torch.export.save(program, handle, extra_files={METADATA_NAME: json.dumps(program_info, indent=2)})
+    return program_info
 
 
-def _exportable(model, meta: dict):
+def _exportable(model, card: ModelCard):
     from cov2pose.models.exportable import ExportablePoseNetwork
-    from cov2pose.pose import TranslationNormalizer
 
-    normalizer = TranslationNormalizer.from_dict(meta["normalizer"])
-    image_size = meta.get("image_size") or meta["input_size"]
+    normalizer = card.translation_normalizer()
+    image_size = card.image_size or card.input_size
     network = ExportablePoseNetwork(model, normalizer.t_min.tolist(), normalizer.t_range.tolist(), image_size)
     return network.eval()
 
@@ -111,7 +112,7 @@ def pose_difference(R, t, R_ref, t_ref) -> tuple[float, float]:
     return float((R - R_ref).abs().max()), float(((t - t_ref).abs() / scale).max())
 
 
-def program_card(network, meta: dict, source: Path) -> dict[str, Any]:
+def program_card(network, card: ModelCard, source: Path) -> dict[str, Any]:
     """What a user of the ``.pt2`` file needs besides the graph (stored in it as ``cov2pose.json``)."""
     height, width = network.image_size
     return {
@@ -126,9 +127,9 @@ def program_card(network, meta: dict, source: Path) -> dict[str, Any]:
             "t": "float32 (B, 3) translation in the unit of the training data's poses (BOP: millimetres)",
             "valid": "bool (B,): False where the output was degenerate (the pose is a fallback, no estimate)",
         },
-        "K": meta.get("K"),
-        "obj_id": meta.get("obj_id"),
-        "dataset": meta.get("dataset"),
-        "model_info": meta.get("model_info"),
+        "K": [list(row) for row in card.K] if card.K else None,
+        "obj_id": card.obj_id,
+        "dataset": card.dataset,
+        "model_info": card.model_info,
         "torch_version": torch.__version__,
     }
