@@ -18,13 +18,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-vis", type=int, default=6, help="pictures with 3D boxes per object")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--metrics",
+        default="add,ar",
+        help="comma-separated: add (ADD(-S), AUC; always scored), ar (the BOP Challenge's AR: VSD, MSSD, "
+        "MSPD; BOP datasets; VSD needs depth/). Default: add,ar",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    from cov2pose.engine.evaluation import evaluate, summarize
+    from cov2pose.engine.evaluation import ADD_S_KEY, evaluate, summarize
 
-    options = {name: getattr(args, name) for name in ("split", "batch_size", "num_vis", "device")}
+    options = {name: getattr(args, name) for name in ("split", "batch_size", "num_vis", "device", "metrics")}
     metrics = evaluate(args.checkpoint, args.data, args.out, progress=not args.no_progress, **options)
-    print(summarize(metrics))
+    print(summarize(metrics, (ADD_S_KEY, "ar", "ar_vsd", "ar_mssd", "ar_mspd")))
+    if metrics.get("vsd_unavailable"):
+        print(f"VSD and AR unavailable: {metrics['vsd_unavailable']}")
     print(f"wrote {args.out}/results.csv, metrics.json, report.md and vis/")
     return 0

@@ -3,7 +3,9 @@
 Writes into ``out_dir``::
 
     results.csv      BOP19 results (scene_id, im_id, obj_id, score, R, t, time)
-    metrics.json     {"mean": {...}, "per_object": {"<obj_id>": {...}}, ...}; percentages for ADD(-S) and AUC
+    metrics.json     {"mean": {...}, "per_object": {"<obj_id>": {...}}, ...}; percentages for ADD(-S), AUC
+                     and the BOP Challenge's AR (ar, ar_vsd, ar_mssd, ar_mspd; "mean" holds AR over all
+                     targets, as BOP scores a dataset)
     report.md        the paper's table layout (LM / LM-O: objects as columns; YCB-V: one row per object)
     vis/*.png        predicted (blue) and ground-truth (green) 3D boxes; accuracy-threshold curves
 """
@@ -28,6 +30,7 @@ DEGENERATE_KEY = "degenerate_rotations"  # per object: poses whose rotation is t
 # what evaluate writes into --out and replaces there (the write rule of cov2pose._files)
 OWNED = ("results.csv", "metrics.json", "report.md", "vis")
 EVALUATED_FOLDERS = ("train", "demo", "benchmark")  # commands whose folders evaluate also writes into
+METRIC_CHOICES = ("add", "ar")  # evaluate --metrics: ADD(-S) family (always scored), BOP's AR (BOP data)
 
 
 @dataclass
@@ -52,6 +55,8 @@ class EvaluationOptions:
     num_vis: int = 6
     device: str = "cpu"
     progress: bool = True
+    metrics: tuple[str, ...] = METRIC_CHOICES
+    split: str = "test"
 
 
 @dataclass
@@ -138,14 +143,19 @@ def evaluate(
     num_vis: int = 6,
     device: str = "cpu",
     progress: bool = True,
+    metrics: str | Sequence[str] = METRIC_CHOICES,
 ) -> dict[str, Any]:
-    """Evaluate every checkpoint found at ``checkpoint`` on ``data_root``/``split``; returns metrics.json."""
+    """Evaluate every checkpoint found at ``checkpoint`` on ``data_root``/``split``; returns metrics.json.
+
+    ``metrics``: names of METRIC_CHOICES (or one comma-separated string); ADD(-S) is always scored, ``ar``
+    adds the BOP Challenge's AR on BOP datasets."""
     from cov2pose._files import check_output_dir, writing_into
     from cov2pose._typed_config import check_int
     from cov2pose.engine.device import resolve_device
 
     check_int("--batch-size", batch_size, 1)
     check_int("--num-vis", num_vis, 0)
+    chosen = parse_metrics(metrics)
     data_root, out_dir = Path(data_root), Path(out_dir)
     device = str(resolve_device(device))
     check_output_dir(out_dir, "evaluate", accept=EVALUATED_FOLDERS)
@@ -153,7 +163,9 @@ def evaluate(
         raise FileNotFoundError(f"--data {data_root}: no such directory")
     targets = open_checkpoints(checkpoint, data_root, split)
     with writing_into(out_dir, "evaluate", OWNED, accept=EVALUATED_FOLDERS):
-        options = EvaluationOptions(data_root, out_dir / "vis", batch_size, num_vis, device, progress)
+        options = EvaluationOptions(
+            data_root, out_dir / "vis", batch_size, num_vis, device, progress, chosen, split
+        )
         options.vis_dir.mkdir(parents=True, exist_ok=True)
         results = {t.obj_id: _evaluate_object(t, options) for t in targets}
         return _write_outputs(out_dir, targets, split, data_root, results)
@@ -174,6 +186,7 @@ def _write_outputs(out_dir: Path, targets, split: str, data_root: Path, results:
         "mean": _mean_scores({obj: r["scores"] for obj, r in results.items()}),
         "per_object": {str(obj): r["scores"] for obj, r in sorted(results.items())},
     }
+    _add_dataset_ar(metrics, results)
     write_text_atomic(out_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     relative_errors = {
         f"obj {obj}": r["relative_errors"] for obj, r in results.items() if "relative_errors" in r
@@ -218,6 +231,9 @@ def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> di
         scores, result["relative_errors"] = _bop_scores(target, options.data_root, predictions)
     else:
         scores = _camera_scores(kind, predictions)
+    if kind == "bop" and "ar" in options.metrics:
+        result["ar_counts"], result["vsd_unavailable"] = _ar_scores(target, options, found, rows)
+        scores.update(result["ar_counts"].scores())
     scores["count"] = len(rows)
     scores[DEGENERATE_KEY] = int((~predictions.valid).sum())
     result["scores"] = scores
@@ -306,6 +322,46 @@ def _bop_scores(
         "diameter_mm": diameter,
     }
     return scores, add_s / diameter
+
+
+def parse_metrics(metrics: str | Sequence[str]) -> tuple[str, ...]:
+    """``"add,ar"`` or ``["add", "ar"]`` -> ("add", "ar"); unknown names raise a one-line ValueError."""
+    names = metrics.split(",") if isinstance(metrics, str) else list(metrics)
+    names = [str(n).strip().lower() for n in names if str(n).strip()]
+    unknown = sorted(set(names) - set(METRIC_CHOICES))
+    if unknown or not names:
+        raise ValueError(
+            f"--metrics {metrics!r}: expected a comma-separated subset of {','.join(METRIC_CHOICES)}"
+        )
+    return tuple(n for n in METRIC_CHOICES if n in names)
+
+
+def _ar_scores(target: CheckpointOnData, options: EvaluationOptions, found: Predictions, rows: list[dict]):
+    """BOP AR counts of one object's estimates (the rows of results.csv) and why VSD is missing (or None)."""
+    from cov2pose.engine.bop_ar_evaluation import object_recall_counts
+
+    scores = np.array([row["score"] for row in rows])
+    return object_recall_counts(
+        options.data_root, options.split, target.obj_id, found.keys, found.R_pred, found.t_pred, scores
+    )
+
+
+def _add_dataset_ar(metrics: dict[str, Any], results: dict) -> None:
+    """AR over all targets of the evaluated objects into metrics["mean"] (BOP's per-dataset recall adds up
+    true positives and targets, it is not a mean over objects) and, if so, why VSD is missing."""
+    counted = [r["ar_counts"] for r in results.values() if "ar_counts" in r]
+    if not counted:
+        return
+    total = counted[0]
+    for counts in counted[1:]:
+        total = total + counts
+    for key in ("ar", "ar_vsd", "ar_mssd", "ar_mspd"):
+        metrics["mean"].pop(key, None)
+    metrics["mean"].update(total.scores())
+    metrics["ar_targets"] = int(total.targets)
+    reasons = sorted({r["vsd_unavailable"] for r in results.values() if r.get("vsd_unavailable")})
+    if reasons:
+        metrics["vsd_unavailable"] = "; ".join(reasons)
 
 
 def _rotation_error_deg(R_pred: np.ndarray, R_gt: np.ndarray, symmetries: dict | None) -> np.ndarray:
@@ -405,12 +461,39 @@ def render_report(metrics: dict[str, Any]) -> str:
             + ", ".join(f"object {k}: {n} of {per_object[k]['count']}" for k, n in degenerate.items())
             + ".",
         ]
+    lines += _ar_report_lines(metrics)
     lines += [
         "",
         "Pictures: `vis/` (prediction blue, ground truth green); results: `results.csv` (BOP19).",
         "",
     ]
     return "\n".join(lines)
+
+
+def _ar_report_lines(metrics: dict[str, Any]) -> list[str]:
+    """The BOP AR table (per object, then over all targets), or nothing when AR was not scored."""
+    columns = {"AR": "ar", "AR_VSD": "ar_vsd", "AR_MSSD": "ar_mssd", "AR_MSPD": "ar_mspd"}
+    if "ar_mssd" not in metrics["mean"]:
+        return []
+
+    def cells(scores: dict) -> str:
+        return " | ".join(f"{scores[k]:.1f}" if k in scores else "n/a" for k in columns.values())
+
+    lines = [
+        "",
+        "BOP Challenge Average Recall (%; AR = mean of AR_VSD, AR_MSSD, AR_MSPD; BOP toolkit's definitions, "
+        f"{metrics.get('ar_targets', 0)} targets):",
+        "",
+        "| Object | " + " | ".join(columns) + " |",
+        "|---|" + "---:|" * len(columns),
+    ]
+    lines += [
+        f"| {k} | {cells(s)} |" for k, s in sorted(metrics["per_object"].items(), key=lambda kv: int(kv[0]))
+    ]
+    lines.append(f"| all targets | {cells(metrics['mean'])} |")
+    if metrics.get("vsd_unavailable"):
+        lines += ["", f"VSD (and so AR) unavailable: {metrics['vsd_unavailable']}."]
+    return lines
 
 
 def summarize(metrics: dict[str, Any], keys: Sequence[str] = (ADD_S_KEY,)) -> str:
