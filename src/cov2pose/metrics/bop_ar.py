@@ -286,7 +286,12 @@ def target_true_positives(errors, thresholds, scores, visib_fract, inst_count: i
 
 def recall_per_setting(true_positives, targets) -> np.ndarray:
     """(C,) recall of each setting from per-target true positives (M, C) and target counts (M,)."""
-    true_positives = np.asarray(true_positives, dtype=np.float64).reshape(len(np.atleast_1d(targets)), -1)
+    true_positives = np.atleast_2d(np.asarray(true_positives, dtype=np.float64))
+    if len(true_positives) != len(np.atleast_1d(targets)):
+        raise ValueError(
+            f"true_positives, targets: expected one row per target, got {len(true_positives)} rows and "
+            f"{len(np.atleast_1d(targets))} targets"
+        )
     total = float(np.sum(targets))
     return true_positives.sum(axis=0) / total if total > 0 else np.zeros(true_positives.shape[1])
 
