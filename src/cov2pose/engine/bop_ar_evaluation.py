@@ -214,7 +214,7 @@ def _count(targets: list[_Target], pairs, errors: dict, scores: np.ndarray) -> R
         visib = [g.visib_fract for g in target.gts]
         found = 0
         for name, values in errors.items():
-            block = values[offset : offset + n_est * n_gt].reshape(n_est, n_gt, -1)
+            block = values[offset : offset + n_est * n_gt].reshape(n_est, n_gt, *values.shape[1:] or (1,))
             block = np.broadcast_to(block, (n_est, n_gt, len(THRESHOLDS[name])))
             est_scores = scores[target.estimates] if n_est else np.zeros(0)
             tp, found = bop_ar.target_true_positives(
