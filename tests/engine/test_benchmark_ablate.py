@@ -42,6 +42,10 @@ def test_benchmark_runs_end_to_end_and_reports_each_object(tmp_path):
     assert {"train obj 1", "train obj 2", "train obj 3", "evaluate"} <= set(metrics["timing_s"])
     report = (out / "report.md").read_text()
     assert "cov2pose benchmark" in report and "train obj 3" in report
+    # the synthetic data has depth: the BOP AR with all three errors, per object and over all targets
+    for scores in (*metrics["per_object"].values(), metrics["mean"]):
+        assert all(0.0 <= scores[k] <= 100.0 for k in ("ar", "ar_vsd", "ar_mssd", "ar_mspd"))
+    assert "| AR | AR_VSD | AR_MSSD | AR_MSPD |" in report and "| all targets |" in report
     assert (out / ".cov2pose-benchmark").is_file()
 
 

@@ -33,6 +33,7 @@ def test_demo_quick_writes_every_output(tmp_path):
     n_rows = len((out / "results.csv").read_text().strip().splitlines()) - 1
     assert n_rows == sum(s["count"] for s in metrics["per_object"].values())
     assert str(out / "report.md") in proc.stdout and "ADD(-S)" in proc.stdout
+    assert 0.0 <= metrics["mean"]["ar"] <= 100.0 and "BOP AR (%)" in proc.stdout
     # --no-progress still logs the long stages: the feature caching and one line per epoch
     assert "caching backbone features of" in proc.stderr and "cached in" in proc.stderr
     assert "obj_000001 epoch 1/" in proc.stderr

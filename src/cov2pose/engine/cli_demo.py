@@ -41,6 +41,8 @@ def run_pipeline(args: argparse.Namespace, pipeline) -> int:
     print()
     print(f"{pipeline.command} finished ({timing})")
     print(f"  ADD(-S) on the test split: {summarize(metrics)}")
+    if "ar_mssd" in metrics["mean"]:
+        print(f"  BOP AR (%): {summarize(metrics, ('ar', 'ar_vsd', 'ar_mssd', 'ar_mspd'))}")
     print(f"  report:       {out / 'report.md'}")
     print(f"  metrics:      {out / 'metrics.json'}   results (BOP19): {out / 'results.csv'}")
     print(f"  pictures:     {out / 'vis'}/  (prediction blue, ground truth green; training curves)")

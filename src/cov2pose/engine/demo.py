@@ -45,12 +45,13 @@ def synthesise_once(cfg: Config, data_dir: Path, progress: bool) -> bool:
     (a stamp file of the synth section and seed); True if rendered."""
     from cov2pose.data.synthetic import SynthSpec, generate_dataset
 
-    settings = {**cfg.synth.to_dict(), "seed": cfg.seed}
+    # depth/ for the VSD of the BOP AR; in the stamp, so that data rendered without it is rendered again
+    settings = {**cfg.synth.to_dict(), "seed": cfg.seed, "write_depth": True}
     stamp = data_dir / "demo_synth.json"
     if stamp.is_file() and json.loads(stamp.read_text()) == settings:
         return False
     spec_fields = {k: v for k, v in settings.items() if k != "workers"}  # the synth section, as the spec
-    spec = SynthSpec(**spec_fields, write_depth=False)
+    spec = SynthSpec(**spec_fields)
     generate_dataset(data_dir, spec, workers=cfg.synth.workers, overwrite=True, progress=progress)
     stamp.write_text(json.dumps(settings, indent=2) + "\n")
     return True
