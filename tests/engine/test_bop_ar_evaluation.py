@@ -66,6 +66,8 @@ def test_a_missing_estimate_is_a_miss(depth_dataset):
     counts, _ = object_recall_counts(depth_dataset, "test", 2, keys[1:], R[1:], t[1:], np.ones(2))
     assert counts.targets == 3
     assert counts.scores() == pytest.approx({f"ar{k}": 200.0 / 3 for k in ("", "_vsd", "_mssd", "_mspd")})
+    none, _ = object_recall_counts(depth_dataset, "test", 2, [], R[:0], t[:0], np.ones(0))
+    assert none.targets == 3 and none.scores() == {f"ar{k}": 0.0 for k in ("", "_vsd", "_mssd", "_mspd")}
 
 
 def test_without_depth_vsd_is_unavailable_and_mssd_mspd_are_scored(tiny_dataset):

@@ -76,7 +76,10 @@ def object_recall_counts(
     from cov2pose.data.bop_io import find_models_dir, load_model_points, load_models_info
 
     models_dir = find_models_dir(root, prefer_eval=True)
-    info = load_models_info(root, models_dir)[obj_id]
+    infos = load_models_info(root, models_dir)
+    if obj_id not in infos:
+        raise ValueError(f"{models_dir / 'models_info.json'}: no object {obj_id} (objects: {sorted(infos)})")
+    info = infos[obj_id]
     points = load_model_points(root, obj_id, models_dir)
     sym_R, sym_t = bop_ar.symmetry_transformations(info)
     split_dir = Path(root) / split
@@ -86,10 +89,9 @@ def object_recall_counts(
     t_gt = np.array([t.gts[g].t for t, _, g in pairs]).reshape(-1, 3)
     est = np.array([e for _, e, _ in pairs], dtype=np.int64)
     K = np.array([cameras[t.scene_id]["K"][t.im_id] for t, _, _ in pairs]).reshape(-1, 3, 3)
-    width = _image_width(split_dir, targets)
-    errors = {}
+    errors = {"mssd": np.zeros(0), "mspd": np.zeros(0)}  # no estimate of any target: every one a miss
     if pairs:
-        poses = (R_pred[est], t_pred[est], R_gt, t_gt)
+        poses, width = (R_pred[est], t_pred[est], R_gt, t_gt), _image_width(split_dir, targets)
         errors = bop_ar.normalised_point_errors(*poses, K, points, sym_R, sym_t, info["diameter"], width)
     reason = None if with_vsd else "not asked for"
     if with_vsd:
@@ -221,8 +223,6 @@ def _count(targets: list[_Target], pairs, errors: dict, scores: np.ndarray) -> R
                 block, THRESHOLDS[name], est_scores, visib, target.inst_count
             )
             counts.true_positives[name] += tp
-        if not errors:
-            found = min(target.inst_count, n_gt)
         counts.targets += found
         offset += n_est * n_gt
     return counts
