@@ -42,7 +42,9 @@ def run_pipeline(args: argparse.Namespace, pipeline) -> int:
     print(f"{pipeline.command} finished ({timing})")
     print(f"  ADD(-S) on the test split: {summarize(metrics)}")
     if "ar_mssd" in metrics["mean"]:
-        print(f"  BOP AR (%): {summarize(metrics, ('ar', 'ar_vsd', 'ar_mssd', 'ar_mspd'))}")
+        from cov2pose.engine.bop_ar_evaluation import AR_KEYS
+
+        print(f"  BOP AR (%): {summarize(metrics, AR_KEYS)}")
     print(f"  report:       {out / 'report.md'}")
     print(f"  metrics:      {out / 'metrics.json'}   results (BOP19): {out / 'results.csv'}")
     print(f"  pictures:     {out / 'vis'}/  (prediction blue, ground truth green; training curves)")

@@ -27,11 +27,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from cov2pose.engine.bop_ar_evaluation import AR_KEYS
     from cov2pose.engine.evaluation import ADD_S_KEY, evaluate, summarize
 
     options = {name: getattr(args, name) for name in ("split", "batch_size", "num_vis", "device", "metrics")}
     metrics = evaluate(args.checkpoint, args.data, args.out, progress=not args.no_progress, **options)
-    print(summarize(metrics, (ADD_S_KEY, "ar", "ar_vsd", "ar_mssd", "ar_mspd")))
+    print(summarize(metrics, (ADD_S_KEY, *AR_KEYS)))
     if metrics.get("vsd_unavailable"):
         print(f"VSD and AR unavailable: {metrics['vsd_unavailable']}")
     print(f"wrote {args.out}/results.csv, metrics.json, report.md and vis/")

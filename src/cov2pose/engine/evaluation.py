@@ -355,7 +355,9 @@ def _add_dataset_ar(metrics: dict[str, Any], results: dict) -> None:
     total = counted[0]
     for counts in counted[1:]:
         total = total + counts
-    for key in ("ar", "ar_vsd", "ar_mssd", "ar_mspd"):
+    from cov2pose.engine.bop_ar_evaluation import AR_KEYS
+
+    for key in AR_KEYS:
         metrics["mean"].pop(key, None)
     metrics["mean"].update(total.scores())
     metrics["ar_targets"] = int(total.targets)
