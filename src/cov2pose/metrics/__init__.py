@@ -6,6 +6,7 @@ vocap_auc                                   PoseCNN's AUC up to 10 cm, percent, 
 rotation_error_deg, translation_error       geodesic angle (deg), Euclidean distance (input unit)
 camera_pose_errors, speedplus_score         Cambridge Landmarks (PoseNet) and SPEED+ scores
 object_scores, per_object_table, render_markdown    the paper's per-object tables
+cov2pose.metrics.bop_ar                     the BOP Challenge's AR: MSSD, MSPD, VSD, matching, recall
 """
 
 from __future__ import annotations
