@@ -44,6 +44,10 @@ def test_benchmark_runs_end_to_end_and_reports_each_object(tmp_path):
     assert "cov2pose benchmark" in report and "train obj 3" in report
     assert json.loads((out / ".cov2pose.json").read_text())["command"] == "benchmark"
     assert not (out / ".cov2pose-benchmark").exists()  # the one marker; the old one is only recognised
+    # the synthetic data has depth: the BOP AR with all three errors, per object and over all targets
+    for scores in (*metrics["per_object"].values(), metrics["mean"]):
+        assert all(0.0 <= scores[k] <= 100.0 for k in ("ar", "ar_vsd", "ar_mssd", "ar_mspd"))
+    assert "| AR | AR_VSD | AR_MSSD | AR_MSPD |" in report and "| all targets |" in report
 
 
 def _run(metric_value, rot=10.0):

@@ -45,7 +45,7 @@ def synthesise_once(cfg: Config, data_dir: Path, progress: bool) -> bool:
     (a stamp file of the synth section and seed); True if rendered."""
     from cov2pose.data.synthetic import generate_dataset
 
-    settings = {**cfg.synth.to_dict(), "seed": cfg.seed}
+    settings = {**cfg.synth.to_dict(), "seed": cfg.seed}  # write_depth is in the synth section
     stamp = data_dir / "demo_synth.json"
     if stamp.is_file() and json.loads(stamp.read_text()) == settings:
         return False
