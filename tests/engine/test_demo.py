@@ -7,6 +7,9 @@ import os
 import subprocess
 import sys
 
+from cov2pose.data.synthetic.digest import dataset_digest
+from cov2pose.data.synthetic.generator import OWNED_ENTRIES
+
 
 def test_demo_quick_writes_every_output(tmp_path):
     out = tmp_path / "demo"
@@ -30,6 +33,8 @@ def test_demo_quick_writes_every_output(tmp_path):
     assert 0.0 <= metrics["mean"]["add(-s)"] <= 100.0
     for obj_id, scores in metrics["per_object"].items():
         assert obj_id.isdigit() and 0.0 <= scores["add(-s)"] <= 100.0
+    digest = dataset_digest(out / "data", OWNED_ENTRIES)  # the rendered files as they are on disk
+    assert metrics["dataset_digest"] == digest and digest["sha256"] in (out / "report.md").read_text()
     n_rows = len((out / "results.csv").read_text().strip().splitlines()) - 1
     assert n_rows == sum(s["count"] for s in metrics["per_object"].values())
     assert str(out / "report.md") in proc.stdout and "ADD(-S)" in proc.stdout

@@ -126,10 +126,20 @@ def run_demo(
         "overrides": quick_overrides + list(overrides),
     }
     metrics["timing_s"] = {k: round(v, 1) for k, v in timing.items()}
+    metrics["dataset_digest"] = recorded_dataset_digest(out / "data")
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     report = _demo_report(cfg, metrics, quick_overrides if quick else None, timing, pipeline)
     (out / "report.md").write_text(report)
     return metrics
+
+
+def recorded_dataset_digest(data_dir: Path) -> dict[str, Any] | None:
+    """The digest of the rendered files that the generator wrote into dataset_info.json (None if absent:
+    a dataset rendered before digests were recorded)."""
+    try:
+        return json.loads((data_dir / "dataset_info.json").read_text(encoding="utf-8")).get("digest")
+    except (OSError, ValueError):
+        return None
 
 
 def _train_timed(cfg: Config, timing: dict[str, float]) -> list:
@@ -159,6 +169,11 @@ def _demo_report(
     report = render_report(metrics)
     report += f"\n## `{pipeline.command}` run\n\n"
     report += "\n".join(f"- {k}: {v:.1f} s" for k, v in timing.items()) + "\n"
+    digest = metrics.get("dataset_digest") or {}
+    report += (
+        f"\nRendered data: SHA-256 `{digest.get('sha256', 'not recorded')}` over {digest.get('files', '?')} "
+        "files (dataset_info.json); two machines with the same digest trained on the same images.\n"
+    )
     report += (
         f"\nSettings: `configs/{pipeline.config}.yaml`"
         f"{'' if quick_overrides is None else ' with --quick overrides ' + str(quick_overrides)}; "

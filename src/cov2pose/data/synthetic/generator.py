@@ -407,6 +407,7 @@ def _render_scenes(out_dir: Path, models, spec: SynthSpec, workers: int, progres
 def _write_summary(out_dir: Path, models: list[ObjectModel], spec: SynthSpec, targets: list[dict]) -> None:
     """test_targets_bop19.json, preview.png and, last (it marks a complete dataset), dataset_info.json."""
     from cov2pose.data.synthetic.bop_writer import dump_json
+    from cov2pose.data.synthetic.digest import dataset_digest
 
     targets = sorted(targets, key=lambda d: (d["scene_id"], d["im_id"], d["obj_id"]))
     dump_json(out_dir / "test_targets_bop19.json", targets)
@@ -425,6 +426,7 @@ def _write_summary(out_dir: Path, models: list[ObjectModel], spec: SynthSpec, ta
         "images_per_scene": spec.images_per_scene,
         "objects": [{"obj_id": i, "name": m.name, "source": m.source} for i, m in enumerate(models, start=1)],
         "scene": dataclasses.asdict(spec.scene),
+        "digest": dataset_digest(out_dir, OWNED_ENTRIES),  # of every file written above
     }
     dump_json(out_dir / "dataset_info.json", info, one_line_entries=False)
 
