@@ -46,7 +46,10 @@ model:
   trainable_stages: 2  # the last two stages (and conv_head) of the backbone train
 optim:
   lr: 3.0e-3
-  stiefel_lr: 1.0e-2
+  # 10x the paper's 1e-2: at 1e-2 a Riemannian step moves each BiMap by ~0.6% of its norm, Adam ~4% of a
+  # backbone kernel, so the head's spatial frame stays near its random start and the seed decides the score
+  # (docs/RECIPE.md, section 6: 3 seeds 28.5 / 72.0 / 48.0% at 1e-2, 53.5 / 67.5 / 63.0% at 1e-1)
+  stiefel_lr: 1.0e-1
   schedule: cosine  # a linear warm-up, then a cosine decay to 0 at the last step
 trainer:
   out_dir: cov2pose-demo/run
