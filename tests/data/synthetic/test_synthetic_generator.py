@@ -246,7 +246,7 @@ def test_full_masks_equal_each_target_drawn_alone():
     from cov2pose.render import Instance
 
     spec = SynthSpec(width=160, height=120, scene={"apparent_size": (0.2, 0.4)})
-    K = spec.K
+    K = spec.intrinsics()
     state = SceneRenderer(resolve_objects(None), spec)
     try:
         shortcut_used = 0
