@@ -215,6 +215,7 @@ def test_a_checkpoint_config_of_cov2pose_0_1_0_still_loads():
         "synth.n_train=6000",
         "trainer.max_epochs=13",
         "optim.schedule=plateau",
+        "optim.stiefel_lr=1e-2",  # the paper's, which 0.1.0's demo kept
         "model.trainable_stages=1",
         "synth.write_depth=true",  # no key in 0.1.0 (its demo code wrote no depth): the default
         "demo.quick=[synth.n_train=800, synth.n_test=100, trainer.max_epochs=12]",
