@@ -18,8 +18,8 @@ from scipy.spatial.transform import Rotation
 from timing import add_clock_arguments, clock_from
 
 from cov2pose.data.bop import BOPObjectDataset, load_model_points
-from cov2pose.engine.bop_ar_evaluation import object_recall_counts
 from cov2pose.engine.config import load_config
+from cov2pose.engine.inference.bop_ar import object_recall_counts
 from cov2pose.metrics import add_batch, adi_batch
 
 

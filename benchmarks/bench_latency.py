@@ -175,7 +175,7 @@ def write_images(folder: Path, image_size: tuple[int, int], count: int) -> list[
 
 def eager_path_times(predictor, paths: list[Path], repeats: int) -> dict[str, float]:
     """Seconds of ``cov2pose predict``'s chunk (``_predict_chunk``) on ``paths`` and of its steps."""
-    from cov2pose.engine.prediction import _predict_chunk, read_image_checked
+    from cov2pose.engine.inference.prediction import _predict_chunk, read_image_checked
 
     total = best_time(lambda: _predict_chunk(predictor, paths, 0, None), repeats, warmup=1)
     decode = best_time(lambda: [read_image_checked(p, predictor.image_size) for p in paths], repeats)
@@ -191,7 +191,7 @@ def exported_path_times(program, paths: list[Path], image_size, repeats: int) ->
     """Seconds of the same images through the exported program: decode, then the program (uint8 in)."""
     import numpy as np
 
-    from cov2pose.engine.prediction import read_image_checked
+    from cov2pose.engine.inference.prediction import read_image_checked
 
     def decode():
         return torch.from_numpy(np.stack([read_image_checked(p, image_size) for p in paths]))
@@ -204,8 +204,8 @@ def exported_path_times(program, paths: list[Path], image_size, repeats: int) ->
 
 @torch.no_grad()
 def predict_path_table(quick: bool) -> None:
-    from cov2pose.engine.export import export_checkpoint
-    from cov2pose.engine.prediction import PosePredictor
+    from cov2pose.engine.inference.export import export_checkpoint
+    from cov2pose.engine.inference.prediction import PosePredictor
 
     print("\n3. cov2pose predict's whole path, ms per image, random init: eager checkpoint vs exported .pt2")
     header = ("config", "batch", "path", "decode", "resize+norm", "network", "rest", "total", "vs eager")

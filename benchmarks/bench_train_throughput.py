@@ -27,13 +27,13 @@ def _timed(fn, steps: int) -> float:
 
 
 def _module(cfg, split=None):
-    from cov2pose.engine.lightning_module import PoseLitModule
+    from cov2pose.engine.training.lightning_module import PoseLitModule
     from cov2pose.models import build_model
     from cov2pose.pose import TranslationNormalizer
 
     model = build_model(cfg.model.network().without_downloads())
     if cfg.model.trainable_stages is not None:
-        from cov2pose.engine.backbone_split import BackboneSplit
+        from cov2pose.engine.training.backbone_split import BackboneSplit
 
         split = BackboneSplit(model.backbone, cfg.model.trainable_stages)
         split.freeze_prefix()

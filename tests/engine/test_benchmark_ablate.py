@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from cov2pose.engine.ablation import STUDIES, render_study, summarise_study
+from cov2pose.engine.studies.ablation import STUDIES, render_study, summarise_study
 
 TINY_SYNTH = ["synth.n_train=14", "synth.n_test=3", "synth.width=128", "synth.height=96", "synth.workers=1"]
 TINY_MODEL = [
@@ -31,7 +31,7 @@ def test_benchmark_config_is_lm_like_with_three_kinds_of_object():
 
 
 def test_benchmark_runs_end_to_end_and_reports_each_object(tmp_path):
-    from cov2pose.engine.demo import BENCHMARK, run_demo
+    from cov2pose.engine.studies.demo import BENCHMARK, run_demo
 
     out = tmp_path / "bench"
     metrics = run_demo(out, overrides=[*TINY_SYNTH, *TINY_MODEL], progress=False, pipeline=BENCHMARK)
@@ -76,8 +76,8 @@ def test_study_table_is_mean_and_sample_std_over_seeds():
 
 
 def test_an_unknown_variant_is_refused_before_anything_is_written(tmp_path):
-    from cov2pose.engine.ablation import run_study
     from cov2pose.engine.config import load_config
+    from cov2pose.engine.studies.ablation import run_study
 
     with pytest.raises(ValueError, match="--variants nope: unknown"):
         run_study(load_config("demo"), "paper", tmp_path / "s", variants=["nope"])
@@ -85,9 +85,9 @@ def test_an_unknown_variant_is_refused_before_anything_is_written(tmp_path):
 
 
 def test_ablation_study_runs_variants_by_seeds_and_resumes(tmp_path, monkeypatch):
-    from cov2pose.engine import training
-    from cov2pose.engine.ablation import run_study
     from cov2pose.engine.config import load_config
+    from cov2pose.engine.studies.ablation import run_study
+    from cov2pose.engine.training import run as training
 
     base = load_config(
         "demo", [*TINY_SYNTH, *TINY_MODEL, "trainer.progress_bar=false", "trainer.log_every_n_steps=1"]
@@ -114,7 +114,7 @@ def test_ablation_study_runs_variants_by_seeds_and_resumes(tmp_path, monkeypatch
 
 def test_figure1_command_compares_fixed_and_random_backgrounds(tmp_path):
     from cov2pose.engine.config import load_config
-    from cov2pose.engine.figure1_study import run_figure1
+    from cov2pose.engine.studies.figure1 import run_figure1
 
     cfg = load_config("benchmark", ["synth.width=128", "synth.height=96", "synth.workers=1", *TINY_MODEL])
     summary = run_figure1(cfg, tmp_path / "f1", images=12, bins=4, bootstrap=20, progress=False)

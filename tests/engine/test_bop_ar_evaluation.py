@@ -10,7 +10,7 @@ import pytest
 
 from cov2pose.cli import main
 from cov2pose.data.bop import BOPObjectDataset
-from cov2pose.engine.bop_ar_evaluation import object_recall_counts
+from cov2pose.engine.inference.bop_ar import object_recall_counts
 
 
 @pytest.fixture(scope="module")

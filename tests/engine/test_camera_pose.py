@@ -7,8 +7,8 @@ import json
 import numpy as np
 from PIL import Image
 
-from cov2pose.engine.evaluation import evaluate
-from cov2pose.engine.training import train
+from cov2pose.engine.inference.evaluation import evaluate
+from cov2pose.engine.training.run import train
 
 
 def _write_cambridge_scene(root, n_train=12, n_test=4, seed=0):

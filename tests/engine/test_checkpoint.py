@@ -106,7 +106,7 @@ def test_broken_files_give_clear_errors(tmp_path):
 def test_best_export_follows_model_checkpoints_best_score_and_survives_resume(tmp_path):
     from types import SimpleNamespace
 
-    from cov2pose.engine.training import SafeExport
+    from cov2pose.engine.training.run import SafeExport
 
     net = torch.nn.Linear(2, 2)
     module = SimpleNamespace(model=net, model_card=lambda: _card(epoch=epoch))

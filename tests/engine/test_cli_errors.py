@@ -95,7 +95,7 @@ def test_a_count_out_of_range_is_named_and_nothing_is_written(
 def test_an_evaluation_that_fails_midway_leaves_no_folder(
     command_argv, one_line_error, monkeypatch, tmp_path
 ):
-    from cov2pose.engine import evaluation
+    from cov2pose.engine.inference import evaluation
 
     def fails(*args, **kwargs):
         raise ValueError("a sample that cannot be read")

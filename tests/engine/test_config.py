@@ -154,7 +154,7 @@ def test_network_drops_engine_keys_only():
 @pytest.mark.parametrize("name", sorted(VARIANT_CONFIGS))
 def test_variant_configs_are_lmo_with_the_ablation_studys_overrides_only(name):
     # one source: the shipped lmo_* configs and `cov2pose ablate`'s paper study cannot drift apart
-    from cov2pose.engine.ablation import STUDIES
+    from cov2pose.engine.studies.ablation import STUDIES
 
     overrides = STUDIES["paper"].variants[VARIANT_CONFIGS[name]]
     assert overrides and not (CONFIG_DIR / f"{name}.yaml").exists()
@@ -175,7 +175,7 @@ def test_variant_configs_are_lmo_with_the_ablation_studys_overrides_only(name):
 
 
 def test_every_paper_variant_but_the_full_model_is_a_shipped_config():
-    from cov2pose.engine.ablation import STUDIES
+    from cov2pose.engine.studies.ablation import STUDIES
 
     assert set(VARIANT_CONFIGS.values()) == set(STUDIES["paper"].variants) - {"full"}
     assert set(VARIANT_CONFIGS) <= set(config_names())

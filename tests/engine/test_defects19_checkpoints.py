@@ -23,7 +23,7 @@ from cov2pose.engine.checkpoint import (
     load_state_dict,
     read_card,
 )
-from cov2pose.engine.training import build_trainer, train
+from cov2pose.engine.training.run import build_trainer, train
 
 
 def test_defect19_03_a_failed_checkpoint_write_keeps_the_old_file(tiny_cfg, tmp_path, monkeypatch):
@@ -83,7 +83,7 @@ class _ValidationCurve(pl.Callback):
 
 def _scripted_validation_loss(monkeypatch, by_epoch):
     """Replace the logged val/loss by ``by_epoch[epoch]``: a validation curve that improves, then worsens."""
-    from cov2pose.engine.lightning_module import PoseLitModule
+    from cov2pose.engine.training.lightning_module import PoseLitModule
 
     log_parts = PoseLitModule._log_parts
 
@@ -131,7 +131,7 @@ def _header(path):
 
 
 def test_defect19_06_one_changed_digit_of_the_card_is_refused(untrained_checkpoint):
-    from cov2pose.engine.prediction import PosePredictor
+    from cov2pose.engine.inference.prediction import PosePredictor
 
     data, length, header = _header(untrained_checkpoint)
     card = header["__metadata__"][METADATA_KEY]

@@ -15,9 +15,9 @@ import torch
 
 from cov2pose.engine.checkpoint import load_state_dict, read_card
 from cov2pose.engine.config import apply_overrides
-from cov2pose.engine.evaluation import evaluate
-from cov2pose.engine.prediction import predict
-from cov2pose.engine.training import train
+from cov2pose.engine.inference.evaluation import evaluate
+from cov2pose.engine.inference.prediction import predict
+from cov2pose.engine.training.run import train
 
 
 def _test_images(root):

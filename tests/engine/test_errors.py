@@ -12,9 +12,9 @@ import torch
 from PIL import Image
 
 from cov2pose.cli import main
-from cov2pose.engine.evaluation import evaluate
-from cov2pose.engine.prediction import predict
-from cov2pose.engine.training import train
+from cov2pose.engine.inference.evaluation import evaluate
+from cov2pose.engine.inference.prediction import predict
+from cov2pose.engine.training.run import train
 
 
 def _copy_dataset(src, dst):
@@ -95,7 +95,7 @@ def test_resume_from_another_objects_checkpoint_is_refused(untrained_checkpoint,
     import dataclasses
 
     from cov2pose.engine.checkpoint import DIGEST_KEY, lightning_checkpoint_digest, read_card
-    from cov2pose.engine.training import check_resume_checkpoint
+    from cov2pose.engine.training.run import check_resume_checkpoint
 
     path = tmp_path / "obj2.ckpt"
     ckpt = {

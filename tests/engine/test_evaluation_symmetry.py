@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from cov2pose.engine.evaluation import _rotation_error_deg, render_report
+from cov2pose.engine.inference.evaluation import _rotation_error_deg, render_report
 
 
 def _about(axis: str, degrees: float) -> np.ndarray:

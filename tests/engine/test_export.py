@@ -63,7 +63,7 @@ def test_cov2pose_is_hidden_from_the_standalone_process(tmp_path):
 def test_exported_program_gives_the_checkpoints_poses_without_cov2pose(
     untrained_checkpoint, tiny_dataset, tmp_path, capsys
 ):
-    from cov2pose.engine.prediction import PosePredictor, read_image_checked
+    from cov2pose.engine.inference.prediction import PosePredictor, read_image_checked
 
     out = tmp_path / "duck.pt2"
     assert main(["export", str(untrained_checkpoint), "--out", str(out)]) == 0
@@ -141,7 +141,7 @@ class _Program:
 
 
 def test_export_check_refuses_a_program_with_other_poses():
-    from cov2pose.engine.export import _check_same_poses
+    from cov2pose.engine.inference.export import _check_same_poses
     from cov2pose.models import build_model
     from cov2pose.models.exportable import ExportablePoseNetwork
 

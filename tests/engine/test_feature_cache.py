@@ -10,7 +10,7 @@ import torch
 from PIL import Image
 from torch import nn
 
-from cov2pose.engine.feature_cache import FeatureCache, ImageListDataset, weights_digest
+from cov2pose.engine.training.feature_cache import FeatureCache, ImageListDataset, weights_digest
 
 
 def _write_images(folder, count=3, seed=0):
@@ -101,7 +101,7 @@ def test_other_weights_or_settings_make_another_cache(tmp_path, net):
 def test_the_objects_of_one_run_share_one_cache(tmp_path, tiny_cfg, small_synth):
     """Two objects' models train from one feature file (one computation of the frozen prefix)."""
     from cov2pose.engine.config import apply_overrides
-    from cov2pose.engine.training import train
+    from cov2pose.engine.training.run import train
 
     root = small_synth("two", ["duck", "mug"])
     cfg = apply_overrides(

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from cov2pose.engine.config import OptimConfig
-from cov2pose.engine.lightning_module import NonFiniteLossError, PoseLitModule, forward_pose
+from cov2pose.engine.training.lightning_module import NonFiniteLossError, PoseLitModule, forward_pose
 from cov2pose.pose import TranslationNormalizer, add_distances, random_rotation
 
 
@@ -107,7 +107,7 @@ def test_optimizer_has_a_stiefel_and_a_euclidean_group_and_plateau_scheduler(tin
 
 
 def test_backbone_split_prefix_then_suffix_is_the_backbone(tiny_model):
-    from cov2pose.engine.backbone_split import BackboneSplit
+    from cov2pose.engine.training.backbone_split import BackboneSplit
 
     split = BackboneSplit(tiny_model.backbone, 2)
     images = torch.randn(2, 3, 64, 96)
@@ -127,7 +127,7 @@ def test_backbone_split_prefix_then_suffix_is_the_backbone(tiny_model):
 
 
 def test_backbone_split_refuses_other_backbones_and_bad_counts(tiny_model):
-    from cov2pose.engine.backbone_split import BackboneSplit
+    from cov2pose.engine.training.backbone_split import BackboneSplit
 
     with pytest.raises(ValueError, match=r"trainable_stages=9: expected an integer in \[0, 7\]"):
         BackboneSplit(tiny_model.backbone, 9)
@@ -138,7 +138,7 @@ def test_backbone_split_refuses_other_backbones_and_bad_counts(tiny_model):
 def test_warmup_cosine_factor_against_its_closed_form():
     import math
 
-    from cov2pose.engine.lightning_module import warmup_cosine
+    from cov2pose.engine.training.lightning_module import warmup_cosine
 
     factor = warmup_cosine(total_steps=101, warmup_fraction=0.1)  # 10 warm-up steps, 90 decay steps
     assert factor(0) == pytest.approx(1 / 11) and factor(9) == pytest.approx(10 / 11)
@@ -150,7 +150,7 @@ def test_warmup_cosine_factor_against_its_closed_form():
 
 
 def test_cosine_schedule_decays_both_learning_rates_to_zero_by_the_last_step(tiny_cfg):
-    from cov2pose.engine.training import train
+    from cov2pose.engine.training.run import train
 
     seen = {}
 

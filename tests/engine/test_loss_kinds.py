@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from cov2pose.engine.config import OptimConfig, load_config
-from cov2pose.engine.lightning_module import PoseLitModule
+from cov2pose.engine.training.lightning_module import PoseLitModule
 from cov2pose.pose import TranslationNormalizer, random_rotation, rotation_from_axis_angle
 
 
@@ -114,7 +114,7 @@ def test_heads_with_their_own_loss_refuse_another_kind(head):
 
 def test_training_a_symmetric_object_with_the_symmetric_loss(tiny_cfg, tmp_path, small_synth):
     from cov2pose.engine.config import apply_overrides
-    from cov2pose.engine.training import train
+    from cov2pose.engine.training.run import train
 
     root = small_synth("cup", ["cup"])
     cfg = apply_overrides(tiny_cfg("trainer.max_epochs=1", "loss.kind=symmetric"), [f"data.root={root}"])
@@ -129,7 +129,7 @@ def test_training_a_symmetric_object_with_the_symmetric_loss(tiny_cfg, tmp_path,
 
 def test_training_ablation_c_runs_on_the_log_tangent_loss(tiny_cfg):
     from cov2pose.engine.checkpoint import read_card
-    from cov2pose.engine.training import train
+    from cov2pose.engine.training.run import train
 
     [result] = train(tiny_cfg("trainer.max_epochs=1", "model.head=log_tangent"))
     assert result.status == "finished"

@@ -167,7 +167,7 @@ class _Net:
 
 
 def test_defect19_7_the_feature_cache_keys_on_content(tmp_path):
-    from cov2pose.engine.feature_cache import FeatureCache
+    from cov2pose.engine.training.feature_cache import FeatureCache
 
     paths, net = _bmp_images(tmp_path / "rgb"), _Net()
     cache = FeatureCache(tmp_path / "cache", {"size": 8}, [net.net])
@@ -202,7 +202,7 @@ def test_defect19_8_grey_16_bit_and_transparent_images_are_refused_by_name(tmp_p
 
 
 def test_defect19_9_predict_gives_every_image_its_own_im_id(untrained_checkpoint, tiny_dataset, tmp_path):
-    from cov2pose.engine.prediction import predict
+    from cov2pose.engine.inference.prediction import predict
 
     images = tmp_path / "images"
     images.mkdir()
@@ -314,7 +314,7 @@ def test_defect19_15_a_symlink_loop_among_predict_inputs(
 
 
 def test_defect19_also_a_fifo_named_png_does_not_hang_predict(untrained_checkpoint, tmp_path):
-    from cov2pose.engine.prediction import predict
+    from cov2pose.engine.inference.prediction import predict
 
     os.mkfifo(tmp_path / "pipe.png")
     outcome = []
@@ -333,7 +333,7 @@ def test_defect19_also_a_fifo_named_png_does_not_hang_predict(untrained_checkpoi
 
 
 def test_defect19_18_a_corrupt_cache_entry_is_rebuilt(tmp_path):
-    from cov2pose.engine.feature_cache import FeatureCache
+    from cov2pose.engine.training.feature_cache import FeatureCache
 
     paths, net = _bmp_images(tmp_path / "rgb"), _Net()
     cache = FeatureCache(tmp_path / "cache", {"size": 8}, [net.net])

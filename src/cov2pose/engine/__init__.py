@@ -1,4 +1,5 @@
-"""cov2pose.engine: training on Lightning, evaluation, prediction, safe checkpoints, the CPU demo.
+"""cov2pose.engine: the rooms training/ (Lightning), inference/ (prediction, evaluation, export) and studies/
+(demo, benchmark, ablations, Figure 1), on the shared config and model card / checkpoints.
 
     load_config(path_or_name, overrides)      a Config: YAML over the paper's defaults, dotted overrides
     train(cfg)                                one model per object; best/last .safetensors + resumable .ckpt
@@ -18,13 +19,13 @@ __getattr__, __dir__, __all__ = lazy_exports(
     __name__,
     {
         ".config": ("Config", "load_config"),
-        ".training": ("train", "train_object"),
-        ".evaluation": ("evaluate",),
-        ".prediction": ("predict", "PosePredictor"),
+        ".training.run": ("train", "train_object"),
+        ".inference.evaluation": ("evaluate",),
+        ".inference.prediction": ("predict", "PosePredictor"),
         ".checkpoint": ("load_pose_model", "save_pose_model", "read_card", "UnsafeCheckpointError"),
         ".model_card": ("ModelCard",),
-        ".lightning_module": ("PoseLitModule",),
-        ".datamodule": ("PoseDataModule",),
-        ".demo": ("run_demo",),
+        ".training.lightning_module": ("PoseLitModule",),
+        ".training.datamodule": ("PoseDataModule",),
+        ".studies.demo": ("run_demo",),
     },
 )

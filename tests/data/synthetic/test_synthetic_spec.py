@@ -5,7 +5,7 @@ import argparse
 import numpy as np
 import pytest
 
-from cov2pose.data.synthetic.cli import add_arguments
+from cov2pose.cli.synth import add_arguments
 from cov2pose.data.synthetic.layout import SceneConfig
 from cov2pose.data.synthetic.spec import SynthSpec
 from cov2pose.render import default_intrinsics

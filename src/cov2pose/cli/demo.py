@@ -22,7 +22,7 @@ def add_arguments(
 
 
 def run(args: argparse.Namespace) -> int:
-    from cov2pose.engine.demo import DEMO
+    from cov2pose.engine.studies.demo import DEMO
 
     return run_pipeline(args, DEMO)
 
@@ -30,8 +30,8 @@ def run(args: argparse.Namespace) -> int:
 def run_pipeline(args: argparse.Namespace, pipeline) -> int:
     from pathlib import Path
 
-    from cov2pose.engine.demo import run_demo
-    from cov2pose.engine.evaluation import summarize
+    from cov2pose.engine.inference.evaluation import summarize
+    from cov2pose.engine.studies.demo import run_demo
 
     metrics = run_demo(
         args.out, quick=args.quick, overrides=args.overrides, progress=not args.no_progress, pipeline=pipeline
@@ -42,7 +42,7 @@ def run_pipeline(args: argparse.Namespace, pipeline) -> int:
     print(f"{pipeline.command} finished ({timing})")
     print(f"  ADD(-S) on the test split: {summarize(metrics)}")
     if "ar_mssd" in metrics["mean"]:
-        from cov2pose.engine.bop_ar_evaluation import AR_KEYS
+        from cov2pose.engine.inference.bop_ar import AR_KEYS
 
         print(f"  BOP AR (%): {summarize(metrics, AR_KEYS)}")
     print(f"  report:       {out / 'report.md'}")

@@ -27,8 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cov2pose.engine.bop_ar_evaluation import AR_KEYS
-    from cov2pose.engine.evaluation import ADD_S_KEY, evaluate, summarize
+    from cov2pose.engine.inference.bop_ar import AR_KEYS
+    from cov2pose.engine.inference.evaluation import ADD_S_KEY, evaluate, summarize
 
     options = {name: getattr(args, name) for name in ("split", "batch_size", "num_vis", "device", "metrics")}
     metrics = evaluate(args.checkpoint, args.data, args.out, progress=not args.no_progress, **options)

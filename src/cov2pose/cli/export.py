@@ -12,7 +12,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cov2pose.engine.export import export_checkpoint
+    from cov2pose.engine.inference.export import export_checkpoint
 
     card = export_checkpoint(args.checkpoint, args.out, overwrite=args.overwrite)
     height, width = card["image_size"]

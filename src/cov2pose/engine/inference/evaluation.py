@@ -88,7 +88,7 @@ def find_checkpoints(path: str | Path) -> list[Path]:
 
 def _open_on(path: Path, data_root: Path, split: str) -> CheckpointOnData:
     """The checkpoint at ``path`` with the split of ``data_root`` it is evaluated on (no transform yet)."""
-    from cov2pose.engine.datamodule import build_dataset
+    from cov2pose.engine.training.datamodule import build_dataset
 
     card = read_card(path)
     # only the data section of the training config: the rest may be of an older config schema
@@ -112,7 +112,7 @@ def _open_on(path: Path, data_root: Path, split: str) -> CheckpointOnData:
 def _check_fits(target: CheckpointOnData, data_root: Path) -> None:
     """A BOP split must hold the checkpoint's object, with valid K and the image size it was trained on."""
     from cov2pose.data.bop import check_same_object
-    from cov2pose.engine.datamodule import check_intrinsics, first_sample_info
+    from cov2pose.engine.training.datamodule import check_intrinsics, first_sample_info
 
     info = first_sample_info(target.dataset)
     if target.data.kind != "bop":
@@ -163,7 +163,7 @@ def evaluate(
     adds the BOP Challenge's AR on BOP datasets."""
     from cov2pose._files import check_output_dir, writing_into
     from cov2pose._typed_config import check_int
-    from cov2pose.engine.device import resolve_device
+    from cov2pose.engine.training.device import resolve_device
 
     check_int("--batch-size", batch_size, 1)
     check_int("--num-vis", num_vis, 0)
@@ -260,7 +260,7 @@ def _predict_split(model, normalizer, target: CheckpointOnData, options: Evaluat
     from tqdm.auto import tqdm
 
     from cov2pose.data.transforms import collate_samples
-    from cov2pose.engine.datamodule import make_transform
+    from cov2pose.engine.training.datamodule import make_transform
 
     dataset = target.dataset
     dataset.transform = _KeepOriginal(make_transform(model.backbone, target.card.input_size, train=False))
@@ -350,7 +350,7 @@ def parse_metrics(metrics: str | Sequence[str]) -> tuple[str, ...]:
 
 def _ar_scores(target: CheckpointOnData, options: EvaluationOptions, found: Predictions, rows: list[dict]):
     """BOP AR counts of one object's estimates (the rows of results.csv) and why VSD is missing (or None)."""
-    from cov2pose.engine.bop_ar_evaluation import object_recall_counts
+    from cov2pose.engine.inference.bop_ar import object_recall_counts
 
     scores = np.array([row["score"] for row in rows])
     return object_recall_counts(
@@ -367,7 +367,7 @@ def _add_dataset_ar(metrics: dict[str, Any], results: dict) -> None:
     total = counted[0]
     for counts in counted[1:]:
         total = total + counts
-    from cov2pose.engine.bop_ar_evaluation import AR_KEYS
+    from cov2pose.engine.inference.bop_ar import AR_KEYS
 
     for key in AR_KEYS:
         metrics["mean"].pop(key, None)

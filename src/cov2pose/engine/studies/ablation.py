@@ -125,8 +125,8 @@ def study_configs(
 
 def run_one(cfg: Config, progress: bool) -> dict[str, Any]:
     """Train and evaluate one run (or read its finished metrics): metrics.json plus train time, ReEig use."""
-    from cov2pose.engine.evaluation import evaluate
-    from cov2pose.engine.training import TrainingFailed, train
+    from cov2pose.engine.inference.evaluation import evaluate
+    from cov2pose.engine.training.run import TrainingFailed, train
 
     run_dir = Path(cfg.trainer.out_dir)
     done = run_dir / "metrics.json"
@@ -179,7 +179,7 @@ def run_study(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Render the base config's synthetic data once, run every (variant, seed), write the tables and plot."""
-    from cov2pose.engine.demo import prepare_out_dir, synthesise_once
+    from cov2pose.engine.studies.demo import prepare_out_dir, synthesise_once
 
     study = STUDIES[study_name]
     out = Path(out).resolve()

@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from cov2pose.engine.config import load_config
-    from cov2pose.engine.figure1_study import run_figure1
+    from cov2pose.engine.studies.figure1 import run_figure1
 
     if args.images < 3:
         raise ValueError(f"--images {args.images}: expected at least 3")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from cov2pose.engine import cli_demo
+from cov2pose.cli import demo as cli_demo
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,6 +16,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cov2pose.engine.demo import BENCHMARK
+    from cov2pose.engine.studies.demo import BENCHMARK
 
     return cli_demo.run_pipeline(args, BENCHMARK)

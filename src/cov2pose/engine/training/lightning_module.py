@@ -1,10 +1,10 @@
 """The LightningModule that trains one Cov2Pose network for one object: step logic and optimizers only.
 
-Batches are dicts (see :mod:`cov2pose.engine.datamodule`): ``image`` (B, 3, H, W) or, with cached backbone
-features, ``features``; ``R`` (B, 3, 3); ``t`` (B, 3) in the dataset's unit (mm for BOP). The network
-predicts a normalised translation; the module normalises the targets with the normaliser fitted on the
+Batches are dicts (see :mod:`cov2pose.engine.training.datamodule`): ``image`` (B, 3, H, W) or, with
+cached backbone features, ``features``; ``R`` (B, 3, 3); ``t`` (B, 3) in the dataset's unit (mm for BOP). The
+network predicts a normalised translation; the module normalises the targets with the normaliser fitted on the
 training split and de-normalises predictions for the metrics. Checkpoint files, learning-rate logging and
-fault handling are callbacks (:mod:`cov2pose.engine.training`).
+fault handling are callbacks (:mod:`cov2pose.engine.training.run`).
 """
 
 from __future__ import annotations

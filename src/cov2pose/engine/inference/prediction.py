@@ -65,8 +65,8 @@ class PosePredictor:
 
     def __init__(self, checkpoint: str | Path, device: str | torch.device = "cpu"):
         from cov2pose.engine.checkpoint import load_pose_model
-        from cov2pose.engine.datamodule import make_transform
-        from cov2pose.engine.device import resolve_device
+        from cov2pose.engine.training.datamodule import make_transform
+        from cov2pose.engine.training.device import resolve_device
 
         self.device = resolve_device(device)
         self.model, self.card = load_pose_model(checkpoint, map_location=self.device)

@@ -28,8 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from cov2pose.engine.ablation import run_study
     from cov2pose.engine.config import load_config
+    from cov2pose.engine.studies.ablation import run_study
 
     base = load_config(
         args.config, [*args.overrides, f"trainer.progress_bar={str(not args.no_progress).lower()}"]

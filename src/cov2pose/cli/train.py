@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from cov2pose.engine.config import load_config
-    from cov2pose.engine.training import train
+    from cov2pose.engine.training.run import train
 
     overrides = list(args.overrides)
     if args.resume is not None:

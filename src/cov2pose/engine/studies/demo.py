@@ -111,7 +111,7 @@ def run_demo(
 
 def _run_pipeline(cfg, out: Path, quick, quick_overrides, overrides, progress, pipeline) -> dict[str, Any]:
     """Render (unless the data is there), train, evaluate into ``out``; write metrics.json and report.md."""
-    from cov2pose.engine.evaluation import evaluate
+    from cov2pose.engine.inference.evaluation import evaluate
 
     timing: dict[str, float] = {}
 
@@ -153,7 +153,7 @@ def recorded_dataset_digest(data_dir: Path) -> dict[str, Any] | None:
 
 def _train_timed(cfg: Config, timing: dict[str, float]) -> list:
     """Train every object; ``timing`` gets "train" (all) and "train obj N" (the first includes caching)."""
-    from cov2pose.engine.training import TrainingFailed, train
+    from cov2pose.engine.training.run import TrainingFailed, train
 
     results = train(cfg)
     for result in results:
@@ -172,7 +172,7 @@ def _demo_report(
     timing: dict,
     pipeline: Pipeline = DEMO,
 ) -> str:
-    from cov2pose.engine.evaluation import render_report
+    from cov2pose.engine.inference.evaluation import render_report
 
     synth, model = cfg.synth, cfg.model
     report = render_report(metrics)

@@ -45,8 +45,8 @@ from cov2pose.engine.checkpoint import (
     save_pose_model,
 )
 from cov2pose.engine.config import Config, TrainerConfig, dump_config
-from cov2pose.engine.lightning_module import NonFiniteLossError, PoseLitModule
 from cov2pose.engine.model_card import ModelCard
+from cov2pose.engine.training.lightning_module import NonFiniteLossError, PoseLitModule
 from cov2pose.errors import UserError
 
 
@@ -251,7 +251,7 @@ def build_network(cfg: Config):
     model = build_model(cfg.model.network())
     split = None
     if cfg.model.trainable_stages is not None:
-        from cov2pose.engine.backbone_split import BackboneSplit
+        from cov2pose.engine.training.backbone_split import BackboneSplit
 
         split = BackboneSplit(model.backbone, cfg.model.trainable_stages)
         split.freeze_prefix()
@@ -259,7 +259,7 @@ def build_network(cfg: Config):
 
 
 def build_datamodule(cfg: Config, obj_id: int, model, split, run_dir: Path):
-    from cov2pose.engine.datamodule import PoseDataModule
+    from cov2pose.engine.training.datamodule import PoseDataModule
 
     return PoseDataModule(
         cfg.data,
@@ -277,7 +277,7 @@ def build_datamodule(cfg: Config, obj_id: int, model, split, run_dir: Path):
 def feature_cache(cfg: Config, model, split):
     """The FeatureCache of the frozen part of ``model`` (its prefix with a split, else the backbone), in
     ``data.cache_dir`` (default ``trainer.out_dir/feature_cache``, shared by the run's objects)."""
-    from cov2pose.engine.feature_cache import FeatureCache
+    from cov2pose.engine.training.feature_cache import FeatureCache
 
     backbone = model.backbone
     frozen = split.prefix_modules if split is not None else [backbone]
@@ -410,7 +410,7 @@ def check_inputs(cfg: Config, objects=None) -> None:
     """What can be checked before any file is read or written: the data root, the objects (BOP: in
     models_info.json), the accelerator, and that trainer.out_dir is new, empty or a training output."""
     from cov2pose._files import check_output_dir
-    from cov2pose.engine.device import check_accelerator, check_cpu_devices
+    from cov2pose.engine.training.device import check_accelerator, check_cpu_devices
 
     if cfg.data.root is None:
         raise ValueError("data.root is not set: pass data.root=/path/to/dataset on the command line")

@@ -180,9 +180,10 @@ class PoseDataModule(pl.LightningDataModule):
         backbone: the network's backbone: its input normalisation, and its features with
             ``data.cache_features``.
         input_size, batch_size, seed: the network's input (H, W), the loaders' batch size, the split's seed.
-        cache: the :class:`~cov2pose.engine.feature_cache.FeatureCache` of the frozen network (needed with
-            ``data.cache_features``).
-        split: a :class:`~cov2pose.engine.backbone_split.BackboneSplit` whose frozen prefix makes the cache.
+        cache: the :class:`~cov2pose.engine.training.feature_cache.FeatureCache` of the frozen network
+            (needed with ``data.cache_features``).
+        split: a :class:`~cov2pose.engine.training.backbone_split.BackboneSplit` whose frozen prefix
+            makes the cache.
     """
 
     def __init__(
@@ -243,7 +244,7 @@ class PoseDataModule(pl.LightningDataModule):
         return self.eval_base.image_paths()
 
     def _cached_features(self) -> tuple[torch.Tensor, dict[str, int]]:
-        from cov2pose.engine.feature_cache import ImageListDataset
+        from cov2pose.engine.training.feature_cache import ImageListDataset
         from cov2pose.models.features import extract_features
 
         extractor = self.split.prefix if self.split is not None else self.backbone

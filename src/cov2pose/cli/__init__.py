@@ -1,6 +1,7 @@
 """The ``cov2pose`` command.
 
-Each subcommand lives in the subpackage that implements it and exposes two functions:
+Each subcommand is a module of this package (``cov2pose.cli.train``, ...), a thin adapter over the
+engine's rooms, and exposes two functions:
 ``add_arguments(parser)`` (light: it imports nothing heavy, so that ``cov2pose --help`` stays fast) and
 ``run(args) -> int``, which imports what it needs. An error that says what to fix (``ValueError``,
 ``OSError``, :class:`cov2pose.errors.UserError`) is printed here as one line, with exit status 2.
@@ -17,22 +18,22 @@ from cov2pose.errors import UserError
 
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "synth": ("cov2pose.data.synthetic.cli", "write a synthetic BOP dataset rendered on the CPU"),
-    "train": ("cov2pose.engine.cli_train", "train a Cov2Pose model from a YAML config"),
-    "evaluate": ("cov2pose.engine.cli_evaluate", "evaluate a checkpoint on a dataset split"),
-    "predict": ("cov2pose.engine.cli_predict", "predict poses for images without ground truth"),
+    "synth": ("cov2pose.cli.synth", "write a synthetic BOP dataset rendered on the CPU"),
+    "train": ("cov2pose.cli.train", "train a Cov2Pose model from a YAML config"),
+    "evaluate": ("cov2pose.cli.evaluate", "evaluate a checkpoint on a dataset split"),
+    "predict": ("cov2pose.cli.predict", "predict poses for images without ground truth"),
     "export": (
-        "cov2pose.engine.cli_export",
+        "cov2pose.cli.export",
         "write a checkpoint as a torch.export program (.pt2) that runs without cov2pose",
     ),
-    "demo": ("cov2pose.engine.cli_demo", "synthesise data, train, evaluate: the whole pipeline on the CPU"),
+    "demo": ("cov2pose.cli.demo", "synthesise data, train, evaluate: the whole pipeline on the CPU"),
     "benchmark": (
-        "cov2pose.engine.cli_benchmark",
+        "cov2pose.cli.benchmark",
         "the LM-O-like CPU benchmark: three objects, rendered to report",
     ),
-    "ablate": ("cov2pose.engine.cli_ablate", "the paper's ablations or the symmetry pilot: variants x seeds"),
+    "ablate": ("cov2pose.cli.ablate", "the paper's ablations or the symmetry pilot: variants x seeds"),
     "figure1": (
-        "cov2pose.engine.cli_figure1",
+        "cov2pose.cli.figure1",
         "Figure 1: covariance vs feature distances against pose distance",
     ),
 }
@@ -104,7 +105,3 @@ def one_line(exc: BaseException) -> str:
         match = re.fullmatch(r"[\w.]+: (.*)", lines[-1])
         return match.group(1) if match else lines[-1]
     return " ".join(lines) or type(exc).__name__
-
-
-if __name__ == "__main__":
-    sys.exit(main())

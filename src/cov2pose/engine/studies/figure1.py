@@ -26,7 +26,7 @@ DISTANCES = ("log_euclidean", "cosine", "euclidean")
 
 def _render(cfg: Config, root: Path, background: str, images: int, progress: bool) -> Path:
     from cov2pose.engine.config import apply_overrides
-    from cov2pose.engine.demo import synthesise_once
+    from cov2pose.engine.studies.demo import synthesise_once
 
     first = (cfg.synth.objects or ["duck"])[0]
     overrides = [
@@ -52,7 +52,7 @@ def run_figure1(
     from cov2pose.analysis.figure1 import features_and_poses, plot_alignment, pose_representation_alignment
     from cov2pose.data.bop import BOPObjectDataset
     from cov2pose.data.transforms import PoseTransform
-    from cov2pose.engine.demo import prepare_out_dir
+    from cov2pose.engine.studies.demo import prepare_out_dir
     from cov2pose.models import create_backbone
 
     out = Path(out).resolve()

@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cov2pose.engine.prediction import predict
+    from cov2pose.engine.inference.prediction import predict
 
     options = {"vis_dir": args.vis, "batch_size": args.batch_size, "device": args.device}
     rows = predict(args.checkpoint, args.inputs, args.out, overwrite=args.overwrite, **options)

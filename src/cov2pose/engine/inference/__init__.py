@@ -1,0 +1,1 @@
+"""The inference room: the batch predictor, evaluation (ADD(-S), BOP AR), export."""
