@@ -372,6 +372,8 @@ def _fit(
     try:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=_EVAL_MODE_WARNING, category=PossibleUserWarning)
+            if resume:  # the run's own checkpoints are what it resumes from
+                warnings.filterwarnings("ignore", message=_RESUME_FOLDER_WARNING)
             trainer.fit(
                 module, datamodule=datamodule, ckpt_path=str(resume) if resume else None, weights_only=True
             )
@@ -478,9 +480,10 @@ class AtomicCheckpointIO(TorchCheckpointIO):
             os.fsync(file.fileno())
 
 
-# Lightning's notices that are intended here: the frozen backbone prefix is in eval mode on purpose, and
-# the logger advertisement says nothing about the run
+# Lightning's notices that are intended here: the frozen backbone prefix is in eval mode on purpose, a
+# resumed run's checkpoint folder holds its own checkpoints, and the logger advertisement says nothing
 _EVAL_MODE_WARNING = r"Found \d+ module\(s\) in eval mode at the start of training"
+_RESUME_FOLDER_WARNING = r"Checkpoint directory .* exists and is not empty"
 
 
 class _DropLitLoggerTip(logging.Filter):
