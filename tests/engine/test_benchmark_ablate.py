@@ -124,6 +124,20 @@ def test_figure1_command_compares_fixed_and_random_backgrounds(tmp_path):
         assert low <= result["log_euclidean_spearman"] + 0.05 and high >= low
         assert result["verdict"].startswith(("holds", "does not hold"))
     assert (tmp_path / "f1" / "figure1_fixed.png").is_file() and (tmp_path / "f1" / "figure1.md").is_file()
+    assert summary["feature_map"] == [2, 3]  # 64 x 96 at stride 32
+
+
+def test_figure1_at_544_by_544_studies_the_papers_289_by_289_covariances(tmp_path):
+    """The paper's N = 289: Lite0 (stride 32) maps 544 x 544 to 17 x 17 (issue 16, section 3)."""
+    from cov2pose.engine.config import load_config
+    from cov2pose.engine.studies.figure1 import run_figure1
+
+    tiny = ["synth.width=128", "synth.height=96", "synth.workers=1", "model.pretrained=false"]
+    cfg = load_config("benchmark", [*tiny, "model.input_size=[544,544]"])
+    summary = run_figure1(cfg, tmp_path / "f1", images=3, bins=2, bootstrap=0, progress=False)
+    assert summary["input_size"] == [544, 544] and summary["feature_map"] == [17, 17]
+    table = (tmp_path / "f1" / "figure1.md").read_text()
+    assert "feature map 17 x 17: N = 289" in table.splitlines()[0]
 
 
 def test_ablate_command_names_an_unknown_variant_in_one_line(tmp_path, capsys):

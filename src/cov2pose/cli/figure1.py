@@ -22,7 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--obj-id", type=int, default=1, help="with --data: the object (default: 1)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.add_argument(
-        "overrides", nargs="*", metavar="KEY=VALUE", help="overrides of the config (model.*, synth.*)"
+        "overrides",
+        nargs="*",
+        metavar="KEY=VALUE",
+        help="overrides of the config (model.*, synth.*); model.input_size=[544,544]: Lite0's 17 x 17 "
+        "feature map, the paper's N = 289",
     )
 
 

@@ -66,15 +66,22 @@ def run_figure1(
         }
     else:
         sources = {"given": data}
-    results = {}
+    results, feature_map = {}, None
     for name, (root, split, obj_id) in sources.items():
         dataset = BOPObjectDataset(root, split, obj_id, transform=transform)
         features, R, t = features_and_poses(backbone, dataset, max_images=images, progress=progress)
+        feature_map = list(features.shape[-2:])
         result = pose_representation_alignment(features, R, t, n_bins=bins, n_bootstrap=bootstrap)
         result["verdict"] = verdict(result)
         results[name] = result
-        plot_alignment(result, out / f"figure1_{name}.png", title=f"{name} background, {model.backbone}")
-    summary = {"backbone": model.backbone, "input_size": list(model.input_size), "settings": results}
+        title = f"{name} background, {model.backbone}, N = {feature_map[0] * feature_map[1]}"
+        plot_alignment(result, out / f"figure1_{name}.png", title=title)
+    summary = {
+        "backbone": model.backbone,
+        "input_size": list(model.input_size),
+        "feature_map": feature_map,  # (h, w): the covariances are N x N, N = h * w
+        "settings": results,
+    }
     write_text_atomic(out / "figure1.json", json.dumps(_finite(summary), indent=2) + "\n")
     write_text_atomic(out / "figure1.md", render_figure1(summary))
     return summary
@@ -93,7 +100,9 @@ def verdict(result: dict[str, Any]) -> str:
 
 
 def render_figure1(summary: dict[str, Any]) -> str:
-    lines = [f"# Figure 1 study ({summary['backbone']}, input {summary['input_size']})", ""]
+    h, w = summary["feature_map"]
+    title = f"{summary['backbone']}, input {summary['input_size']}, feature map {h} x {w}: N = {h * w}"
+    lines = [f"# Figure 1 study ({title})", ""]
     lines += [
         "| background | images | " + " | ".join(f"Spearman {d} [95% CI]" for d in DISTANCES) + " | verdict |"
     ]
