@@ -10,6 +10,7 @@ import torch
 
 from cov2pose.analysis.figure1 import (
     bin_by_pose_distance,
+    bootstrap_spearman,
     pairwise_cosine,
     pairwise_log_euclidean,
     pairwise_se3,
@@ -103,6 +104,23 @@ def test_study_on_pose_dependent_features_and_plot(tmp_path):
     assert result["n_images"] == 10 and result["log_euclidean_spearman"] > 0.5
     png = plot_alignment(result, tmp_path / "fig" / "figure1.png")
     assert png.is_file() and png.stat().st_size > 1000
+
+
+def test_paired_bootstrap_difference_is_one_minus_the_noisy_interval():
+    """A distance equal to the pose distance has Spearman 1 in every resample, so its paired difference
+    with a noisy one is 1 - the noisy one's draws: the interval [1 - high, 1 - low] of the noisy one."""
+    g = torch.Generator().manual_seed(0)
+    points = torch.rand(30, 2, generator=g, dtype=torch.float64)
+    pose = torch.cdist(points, points)
+    noisy = pose + 0.3 * torch.rand(30, 30, generator=g, dtype=torch.float64)
+    noisy = (noisy + noisy.T) / 2
+    distances = {"exact": pose, "noisy": noisy, "same": noisy.clone()}
+    pairs = [("exact", "noisy"), ("noisy", "same")]
+    ci = bootstrap_spearman(pose, distances, n_resamples=50, differences=pairs)
+    assert ci["exact"] == pytest.approx([1.0, 1.0])
+    assert ci["exact_minus_noisy"] == pytest.approx([1 - ci["noisy"][1], 1 - ci["noisy"][0]])
+    assert ci["noisy_minus_same"] == pytest.approx([0.0, 0.0])
+    assert 0 < ci["exact_minus_noisy"][0] < ci["exact_minus_noisy"][1] < 1
 
 
 def test_bad_inputs():

@@ -140,6 +140,22 @@ def test_figure1_at_544_by_544_studies_the_papers_289_by_289_covariances(tmp_pat
     assert "feature map 17 x 17: N = 289" in table.splitlines()[0]
 
 
+def test_figure1_verdict_reads_the_paired_intervals():
+    from cov2pose.engine.studies.figure1 import verdict
+
+    # individual intervals overlap; only the paired differences say whether the lead is beyond chance
+    base = {f"{d}_spearman": v for d, v in [("log_euclidean", 0.28), ("cosine", 0.18), ("euclidean", 0.23)]}
+    beyond = {
+        "log_euclidean_minus_cosine_spearman_ci": [0.07, 0.12],
+        "log_euclidean_minus_euclidean_spearman_ci": [0.02, 0.07],
+    }
+    within = {**beyond, "log_euclidean_minus_euclidean_spearman_ci": [-0.01, 0.09]}
+    assert verdict({**base, **beyond}).startswith("holds:")
+    assert verdict({**base, **within}).startswith("holds weakly")
+    assert verdict(base).startswith("holds weakly")  # no bootstrap
+    assert verdict({**base, "cosine_spearman": 0.30}).startswith("does not hold")
+
+
 def test_ablate_command_names_an_unknown_variant_in_one_line(tmp_path, capsys):
     from cov2pose.cli import main
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -126,11 +127,17 @@ def spearman(x: Tensor, y: Tensor) -> float:
 
 
 def bootstrap_spearman(
-    pose_distance: Tensor, representation_distances: dict[str, Tensor], n_resamples: int = 200, seed: int = 0
+    pose_distance: Tensor,
+    representation_distances: dict[str, Tensor],
+    n_resamples: int = 200,
+    seed: int = 0,
+    differences: Sequence[tuple[str, str]] = (),
 ) -> dict[str, list[float]]:
     """95% percentile intervals of each representation distance's Spearman correlation with the pose
     distance. Images, not pairs, are resampled (the pairs of one image are not independent); each resample
-    keeps its distinct images, so no pair compares an image with itself."""
+    keeps its distinct images, so no pair compares an image with itself. Each (a, b) of ``differences``
+    adds "a_minus_b": the interval of a's correlation minus b's on the same resamples (paired, so it is
+    narrower than the two intervals' overlap suggests)."""
     rng = np.random.default_rng(seed)
     m = pose_distance.shape[0]
     draws: dict[str, list[float]] = {name: [] for name in representation_distances}
@@ -141,8 +148,12 @@ def bootstrap_spearman(
         x = pose_distance[a, b].double()
         for name, dist in representation_distances.items():
             draws[name].append(spearman(x, dist[a, b].double()))
+    samples = {name: np.asarray(v) for name, v in draws.items()}
+    for first, second in differences:
+        samples[f"{first}_minus_{second}"] = samples[first] - samples[second]
     return {
-        name: [float(np.nanpercentile(v, 2.5)), float(np.nanpercentile(v, 97.5))] for name, v in draws.items()
+        name: [float(np.nanpercentile(v, 2.5)), float(np.nanpercentile(v, 97.5))]
+        for name, v in samples.items()
     }
 
 
@@ -155,7 +166,8 @@ def pose_representation_alignment(
     n_bootstrap: int = 0,
 ) -> dict:
     """The whole study on backbone features (M, C, h, w) of M images with poses R (M, 3, 3), t (M, 3);
-    ``n_bootstrap`` > 0 adds "<name>_spearman_ci" (95% intervals, :func:`bootstrap_spearman`)."""
+    ``n_bootstrap`` > 0 adds "<name>_spearman_ci" (95% intervals, :func:`bootstrap_spearman`), also for
+    the paired differences "log_euclidean_minus_<other>"."""
     if features.ndim != 4 or features.shape[0] != R.shape[0] or R.shape[0] != t.shape[0]:
         raise ValueError(
             f"expected features (M, C, h, w), R (M, 3, 3), t (M, 3) for the same M, got "
@@ -170,7 +182,8 @@ def pose_representation_alignment(
     }
     result = bin_by_pose_distance(pose, distances, n_bins=n_bins)
     if n_bootstrap:
-        for name, interval in bootstrap_spearman(pose, distances, n_bootstrap).items():
+        pairs = [("log_euclidean", other) for other in distances if other != "log_euclidean"]
+        for name, interval in bootstrap_spearman(pose, distances, n_bootstrap, differences=pairs).items():
             result[name + "_spearman_ci"] = interval
     result["translation_scale"] = scale
     result["n_images"] = int(features.shape[0])

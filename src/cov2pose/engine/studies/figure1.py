@@ -88,32 +88,34 @@ def run_figure1(
 
 
 def verdict(result: dict[str, Any]) -> str:
-    """Does the covariance distance follow the pose distance better than the flattened features do?"""
+    """Does the covariance distance follow the pose distance better than the flattened features do?
+    "holds" needs the paired bootstrap interval of each difference in correlation above zero."""
     ours = result["log_euclidean_spearman"]
     others = [result[f"{name}_spearman"] for name in DISTANCES[1:]]
     if not np.isfinite(ours) or not all(ours > other for other in others):
         return "does not hold: a flattened-feature distance correlates at least as well"
-    intervals = [result.get(f"{name}_spearman_ci") for name in DISTANCES]
-    if all(intervals) and all(intervals[0][0] > ci[1] for ci in intervals[1:]):
-        return "holds: the covariance distance correlates best, its bootstrap interval above the others'"
-    return "holds weakly: the covariance distance correlates best, but the bootstrap intervals overlap"
+    intervals = [result.get(f"{DISTANCES[0]}_minus_{name}_spearman_ci") for name in DISTANCES[1:]]
+    if all(intervals) and all(ci[0] > 0 for ci in intervals):
+        return "holds: the covariance distance correlates best, beyond the paired bootstrap intervals"
+    return "holds weakly: the covariance distance correlates best, within a paired bootstrap interval"
 
 
 def render_figure1(summary: dict[str, Any]) -> str:
     h, w = summary["feature_map"]
     title = f"{summary['backbone']}, input {summary['input_size']}, feature map {h} x {w}: N = {h * w}"
     lines = [f"# Figure 1 study ({title})", ""]
-    lines += [
-        "| background | images | " + " | ".join(f"Spearman {d} [95% CI]" for d in DISTANCES) + " | verdict |"
-    ]
-    lines += ["|" + "---|" * (len(DISTANCES) + 3)]
+    columns = [*DISTANCES, *(f"{DISTANCES[0]}_minus_{d}" for d in DISTANCES[1:])]
+    header = " | ".join(f"Spearman {c.replace('_minus_', ' - ')} [95% CI]" for c in columns)
+    lines += [f"| background | images | {header} | verdict |", "|" + "---|" * (len(columns) + 3)]
     for name, result in summary["settings"].items():
-        cells = []
-        for d in DISTANCES:
-            ci = result.get(f"{d}_spearman_ci")
-            cells.append(f"{result[d + '_spearman']:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else ""))
+        cells = [_with_interval(result.get(c + "_spearman"), result.get(c + "_spearman_ci")) for c in columns]
         lines.append(f"| {name} | {result['n_images']} | " + " | ".join(cells) + f" | {result['verdict']} |")
     return "\n".join(lines) + "\n"
+
+
+def _with_interval(value: float | None, ci: list[float] | None) -> str:
+    text = "-" if value is None else f"{value:.3f}"
+    return text + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
 
 
 def _finite(value: Any) -> Any:
