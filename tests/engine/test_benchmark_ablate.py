@@ -125,6 +125,11 @@ def test_figure1_command_compares_fixed_and_random_backgrounds(tmp_path):
         assert result["verdict"].startswith(("holds", "does not hold"))
     assert (tmp_path / "f1" / "figure1_fixed.png").is_file() and (tmp_path / "f1" / "figure1.md").is_file()
     assert summary["feature_map"] == [2, 3]  # 64 x 96 at stride 32
+    fixed = summary["settings"]["fixed"]
+    lead = fixed["log_euclidean_spearman"] - fixed["cosine_spearman"]
+    low, high = fixed["log_euclidean_minus_cosine_spearman_ci"]
+    row = (tmp_path / "f1" / "figure1.md").read_text().splitlines()[4]
+    assert row.startswith("| fixed |") and f"{lead:.3f} [{low:.3f}, {high:.3f}]" in row
 
 
 def test_figure1_at_544_by_544_studies_the_papers_289_by_289_covariances(tmp_path):

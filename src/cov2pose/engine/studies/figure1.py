@@ -108,14 +108,15 @@ def render_figure1(summary: dict[str, Any]) -> str:
     header = " | ".join(f"Spearman {c.replace('_minus_', ' - ')} [95% CI]" for c in columns)
     lines += [f"| background | images | {header} | verdict |", "|" + "---|" * (len(columns) + 3)]
     for name, result in summary["settings"].items():
-        cells = [_with_interval(result.get(c + "_spearman"), result.get(c + "_spearman_ci")) for c in columns]
+        values = {d: result[d + "_spearman"] for d in DISTANCES}
+        values |= {f"{DISTANCES[0]}_minus_{d}": values[DISTANCES[0]] - values[d] for d in DISTANCES[1:]}
+        cells = [_with_interval(values[c], result.get(c + "_spearman_ci")) for c in columns]
         lines.append(f"| {name} | {result['n_images']} | " + " | ".join(cells) + f" | {result['verdict']} |")
     return "\n".join(lines) + "\n"
 
 
-def _with_interval(value: float | None, ci: list[float] | None) -> str:
-    text = "-" if value is None else f"{value:.3f}"
-    return text + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+def _with_interval(value: float, ci: list[float] | None) -> str:
+    return f"{value:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
 
 
 def _finite(value: Any) -> Any:
