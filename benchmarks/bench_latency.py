@@ -177,7 +177,9 @@ def eager_path_times(predictor, paths: list[Path], repeats: int) -> dict[str, fl
     """Seconds of ``cov2pose predict``'s chunk (``_predict_chunk``) on ``paths`` and of its steps."""
     from cov2pose.engine.prediction import _predict_chunk, read_image_checked
 
-    total = best_time(lambda: _predict_chunk(predictor, paths, 0, None), repeats, warmup=1)
+    total = best_time(
+        lambda: _predict_chunk(predictor, paths, list(range(len(paths))), None), repeats, warmup=1
+    )
     decode = best_time(lambda: [read_image_checked(p, predictor.image_size) for p in paths], repeats)
     images = [read_image_checked(p, predictor.image_size) for p in paths]
     preprocess = best_time(lambda: torch.stack([predictor.to_input(im) for im in images]), repeats)

@@ -33,7 +33,7 @@ def head_frame(head) -> torch.Tensor:
 
 def diagnose(cfg, count: int) -> dict:
     model, split = build_network(cfg)
-    dm = build_datamodule(cfg, cfg.data.objects[0], model, split, None)
+    dm = build_datamodule(cfg, cfg.data.objects[0], model, split)
     dm.setup("fit")
     batch = torch.utils.data.default_collate([dm._cached["train"][i] for i in range(count)])
     head = model.head

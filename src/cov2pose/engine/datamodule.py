@@ -26,12 +26,17 @@ from cov2pose.engine.config import DataConfig
 from cov2pose.pose import TranslationNormalizer
 
 
+def check_data_root(root: str | Path | None, option: str = "data.root") -> None:
+    """A one-line error unless the dataset folder ``root`` (given as ``option``) is set and a directory."""
+    if root is None:
+        raise ValueError(f"{option} is not set: pass {option}=/path/to/dataset on the command line")
+    if not Path(root).is_dir():
+        raise FileNotFoundError(f"{option}={root}: no such directory")
+
+
 def build_dataset(data: DataConfig, splits: str | Sequence[str], obj_id: int, transform=None, test=False):
     """The dataset of one object for ``splits`` as ``data.kind`` reads it (``test``: every instance)."""
-    if data.root is None:
-        raise ValueError("data.root is not set: pass data.root=/path/to/dataset on the command line")
-    if not Path(data.root).is_dir():
-        raise FileNotFoundError(f"data.root={data.root}: no such directory")
+    check_data_root(data.root)
     if data.kind == "bop":
         from cov2pose.data.bop import BOPObjectDataset
 

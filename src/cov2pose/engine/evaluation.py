@@ -13,7 +13,6 @@ Writes into ``out_dir``::
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -163,6 +162,7 @@ def evaluate(
     adds the BOP Challenge's AR on BOP datasets."""
     from cov2pose._files import check_output_dir, writing_into
     from cov2pose._typed_config import check_int
+    from cov2pose.engine.datamodule import check_data_root
     from cov2pose.engine.device import resolve_device
 
     check_int("--batch-size", batch_size, 1)
@@ -171,8 +171,7 @@ def evaluate(
     data_root, out_dir = Path(data_root), Path(out_dir)
     device = str(resolve_device(device))
     check_output_dir(out_dir, "evaluate", accept=EVALUATED_FOLDERS)
-    if not data_root.is_dir():
-        raise FileNotFoundError(f"--data {data_root}: no such directory")
+    check_data_root(data_root, "--data")
     targets = open_checkpoints(checkpoint, data_root, split)
     # written into a staging folder and swapped in at the end: a failed run leaves the last results in place
     with writing_into(out_dir, "evaluate", OWNED, accept=EVALUATED_FOLDERS) as staging:
@@ -225,11 +224,10 @@ def _mean_scores(per_object: dict[int, dict[str, Any]]) -> dict[str, float]:
 
 def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> dict[str, Any]:
     """Predict the split with one checkpoint: {"rows": results-CSV rows, "scores", ["relative_errors"]}."""
-    from cov2pose.engine.checkpoint import load_pose_model
+    from cov2pose.engine.prediction import PosePredictor
 
-    model, card = load_pose_model(target.path, map_location=options.device)  # its digest checked
-    normalizer = card.translation_normalizer()
-    predictions = _predict_split(model, normalizer, target, options)
+    predictor = PosePredictor(target.path, device=options.device)  # its digest checked
+    predictions = _predict_split(predictor, target, options)
     found = predictions
     rows = [  # a fallback rotation (degenerate 6D output) is reported with score 0
         {"scene_id": s, "im_id": i, "obj_id": target.obj_id, "score": float(ok), "R": R, "t": t, "time": sec}
@@ -253,36 +251,32 @@ def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> di
     return result
 
 
-@torch.no_grad()
-def _predict_split(model, normalizer, target: CheckpointOnData, options: EvaluationOptions) -> Predictions:
-    """Run the network over the split: poses in the dataset's unit, seconds per image, picture samples."""
+def _predict_split(predictor, target: CheckpointOnData, options: EvaluationOptions) -> Predictions:
+    """Run the predictor over the split: poses in the dataset's unit, seconds per image, picture samples."""
     from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
 
     from cov2pose.data.transforms import collate_samples
-    from cov2pose.engine.datamodule import make_transform
 
     dataset = target.dataset
-    dataset.transform = _KeepOriginal(make_transform(model.backbone, target.card.input_size, train=False))
+    dataset.transform = _KeepOriginal(predictor.transform)
     loader = DataLoader(dataset, batch_size=options.batch_size, shuffle=False, collate_fn=collate_samples)
     count = min(options.num_vis, len(dataset))
     picture_at = set(np.linspace(0, len(dataset) - 1, num=count).round().astype(int).tolist())
     found, out = Predictions(), {"R_pred": [], "t_pred": [], "R_gt": [], "t_gt": [], "valid": []}
     desc = f"evaluate obj {target.obj_id}"
     for batch in tqdm(loader, desc=desc, unit="batch", disable=not options.progress, leave=False):
-        tic = time.perf_counter()
-        pose = model(batch["image"].to(options.device))
-        elapsed = (time.perf_counter() - tic) / len(batch["R"])
-        out["R_pred"].append(pose["R"].double().cpu().numpy())
-        out["t_pred"].append(normalizer.denormalize(pose["t"].double().cpu().numpy()))
+        poses = predictor.predict_poses(batch["image"])
+        out["R_pred"].append(poses.R)
+        out["t_pred"].append(poses.t)
+        out["valid"].append(poses.valid)
         out["R_gt"].append(batch["R"].double().numpy())
         out["t_gt"].append(batch["t"].double().numpy())
-        out["valid"].append(pose["valid"].cpu().numpy())
         for i in range(len(batch["R"])):
             if len(found.keys) in picture_at:
                 found.pictures[len(found.keys)] = (batch["original"][i], batch["K"][i].double().numpy())
             found.keys.append((int(batch["scene_id"][i]), int(batch["im_id"][i])))
-            found.times.append(elapsed)
+            found.times.append(poses.seconds_per_image)
     for name, chunks in out.items():
         setattr(found, name, np.concatenate(chunks))
     return found

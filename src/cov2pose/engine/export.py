@@ -51,7 +51,7 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path, *, overwrite: boo
     model.requires_grad_(False)  # the program's outputs then carry no autograd history
     network = _exportable(model, card)
     program = _trace(network)
-    _check_same_poses(program, network, model)
+    _check_same_poses(program, network, model, card.translation_normalizer())
     program_info = program_card(network, card, source)
     with atomic_path(out) as tmp, open(tmp, "wb") as handle, warnings.catch_warnings():
         # torch's archive writer warns about weights that share storage (a view's base), all on the CPU here
@@ -85,18 +85,24 @@ def _trace(network) -> torch.export.ExportedProgram:
         raise ValueError(f"export: torch.export could not trace this network ({first})") from exc
 
 
-@torch.no_grad()
-def eager_poses(network, model, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The eager checkpoint's R (B, 3, 3) and t (B, 3) (float64, the data's unit) on uint8 images."""
-    out = model(network.preprocess(images))
-    return out["R"].double(), out["t"].double() * network.t_range + network.t_min
+def eager_poses(network, model, images: torch.Tensor, normalizer=None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The eager checkpoint's R (B, 3, 3) and t (B, 3) (float64, the data's unit) on uint8 images, through
+    the one inference path (:class:`~cov2pose.engine.prediction.PosePredictor`) on the program's own
+    preprocessing; ``normalizer``: the checkpoint's (default: the one ``network`` carries)."""
+    from cov2pose.engine.prediction import PosePredictor
+    from cov2pose.pose import TranslationNormalizer
+
+    if normalizer is None:
+        normalizer = TranslationNormalizer(network.t_min.cpu().numpy(), network.t_range.cpu().numpy())
+    poses = PosePredictor.of_network(model, normalizer).predict_poses(network.preprocess(images))
+    return torch.from_numpy(poses.R), torch.from_numpy(poses.t)
 
 
 @torch.no_grad()
-def _check_same_poses(program, network, model) -> None:
+def _check_same_poses(program, network, model, normalizer=None) -> None:
     images = example_images(network, 3, seed=1)
     R, t, _ = program.module()(images)
-    R_ref, t_ref = eager_poses(network, model, images)
+    R_ref, t_ref = eager_poses(network, model, images, normalizer)
     error = max(pose_difference(R, t, R_ref, t_ref))
     if not error <= EXPORT_TOLERANCE:
         raise ValueError(

@@ -6,11 +6,15 @@ import re
 import time
 from collections.abc import Iterable, Sequence
 from contextlib import nullcontext
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from cov2pose.engine.model_card import ModelCard
+from cov2pose.pose import TranslationNormalizer
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -55,8 +59,27 @@ def collect_images(inputs: Iterable[str | Path]) -> list[Path]:
     return paths
 
 
+@dataclass(frozen=True)
+class BatchPoses:
+    """The poses of a batch of B images, in the training data's unit (BOP: mm).
+
+    R (B, 3, 3) and t (B, 3) float64; valid (B,) bool, False where R is the fallback rotation of a degenerate
+    6D output (see ``cov2pose.pose.valid_6d``); seconds_per_image: the time from the given images to the
+    poses, over B. Unpacks as ``R, t, valid``.
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    valid: np.ndarray
+    seconds_per_image: float
+
+    def __iter__(self):
+        return iter((self.R, self.t, self.valid))
+
+
 class PosePredictor:
-    """A loaded checkpoint that maps RGB images to (R, t) in the training data's unit (BOP: mm).
+    """A loaded checkpoint that maps RGB images to (R, t) in the training data's unit (BOP: mm): the one
+    inference path of evaluate, predict and export's eager reference.
 
     Args:
         checkpoint: ``.safetensors`` model, Lightning ``.ckpt`` (loaded safely), or a run directory.
@@ -65,47 +88,78 @@ class PosePredictor:
 
     def __init__(self, checkpoint: str | Path, device: str | torch.device = "cpu"):
         from cov2pose.engine.checkpoint import load_pose_model
-        from cov2pose.engine.datamodule import make_transform
         from cov2pose.engine.device import resolve_device
 
-        self.device = resolve_device(device)
-        self.model, self.card = load_pose_model(checkpoint, map_location=self.device)
-        self.normalizer = self.card.translation_normalizer()
-        self.input_size = self.card.input_size
-        self.image_size = self.card.image_size
-        self.transform = make_transform(self.model.backbone, self.input_size, train=False)
-        self.obj_id = self.card.obj_id
-        self.K = None if self.card.K is None else np.asarray(self.card.K, dtype=np.float64)
+        device = resolve_device(device)
+        model, card = load_pose_model(checkpoint, map_location=device)
+        self._bind(model, card.translation_normalizer(), card)
+
+    @classmethod
+    def of_network(
+        cls, model, normalizer: TranslationNormalizer, card: ModelCard | None = None
+    ) -> PosePredictor:
+        """The predictor of a network already in memory (in eval mode, on its device) and its normaliser;
+        without a card the images' size is not checked and predict's pictures have no box."""
+        predictor = cls.__new__(cls)
+        predictor._bind(model, normalizer, card)
+        return predictor
+
+    def _bind(self, model, normalizer: TranslationNormalizer, card: ModelCard | None) -> None:
+        from cov2pose.engine.datamodule import make_transform
+
+        self.model, self.card, self.normalizer = model, card, normalizer
+        self.device = next(model.parameters()).device
+        self.input_size = tuple(card.input_size if card else model.input_size)
+        self.image_size = card.image_size if card else None
+        self.transform = make_transform(model.backbone, self.input_size, train=False)
+        self.obj_id = card.obj_id if card else None
+        self.K = None if card is None or card.K is None else np.asarray(card.K, dtype=np.float64)
 
     def to_input(self, image: np.ndarray) -> torch.Tensor:
-        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-            raise ValueError(f"image: expected an RGB uint8 array (H, W, 3), got {image.dtype} {image.shape}")
+        """A uint8 RGB (H, W, 3) image at the training camera's size -> the network input (3, h, w)."""
+        if (
+            not isinstance(image, np.ndarray)
+            or image.dtype != np.uint8
+            or image.ndim != 3
+            or image.shape[2] != 3
+        ):
+            got = f"{getattr(image, 'dtype', type(image).__name__)} {getattr(image, 'shape', '')}"
+            raise ValueError(f"image: expected an RGB uint8 array (H, W, 3), got {got}")
+        _check_size("image", image.shape[:2], self.image_size)
         return self.transform({"image": image})["image"]
 
     @torch.no_grad()
-    def predict_poses(self, images: torch.Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(B, 3, H, W) normalised inputs -> R (B, 3, 3), t (B, 3) as float64 numpy, and valid (B,) bool:
-        False where R is the fallback rotation of a degenerate 6D output (see ``cov2pose.pose.valid_6d``)."""
-        if images.ndim != 4 or images.shape[1] != 3:
-            raise ValueError(f"images: expected (B, 3, H, W), got {tuple(images.shape)}")
-        if tuple(images.shape[-2:]) != self.input_size:
-            raise ValueError(f"images: expected input size {self.input_size}, got {tuple(images.shape[-2:])}")
-        out = self.model(images.to(self.device))
+    def predict_poses(self, images: torch.Tensor | np.ndarray | Sequence[np.ndarray]) -> BatchPoses:
+        """The poses of a batch: ``images`` either the normalised network inputs, a float (B, 3, h, w) tensor
+        at ``input_size``, or uint8 RGB images at the training camera's size, a (B, H, W, 3) array or tensor
+        or a sequence of (H, W, 3) arrays (each through :meth:`to_input`)."""
+        tic = time.perf_counter()
+        x = self._network_input(images)
+        out = self.model(x.to(self.device))
         R = out["R"].double().cpu().numpy()
         t = self.normalizer.denormalize(out["t"].double().cpu().numpy())
-        return R, t, out["valid"].cpu().numpy()
+        valid = out["valid"].cpu().numpy()
+        return BatchPoses(R, t, valid, (time.perf_counter() - tic) / len(x))
 
-    def predict_tensor(self, images: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
-        """(B, 3, H, W) normalised inputs -> R (B, 3, 3), t (B, 3) as float64 numpy (see predict_poses)."""
-        return self.predict_poses(images)[:2]
-
-    def predict_images(self, images: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        return self.predict_tensor(torch.stack([self.to_input(im) for im in images]))
+    def _network_input(self, images) -> torch.Tensor:
+        if isinstance(images, torch.Tensor) and images.is_floating_point():
+            if images.ndim != 4 or images.shape[1] != 3:
+                raise ValueError(f"images: expected (B, 3, H, W), got {tuple(images.shape)}")
+            if tuple(images.shape[-2:]) != self.input_size:
+                raise ValueError(
+                    f"images: expected input size {self.input_size}, got {tuple(images.shape[-2:])}"
+                )
+            return images
+        if isinstance(images, torch.Tensor):
+            images = images.cpu().numpy()
+        if len(images) == 0:
+            raise ValueError("images: an empty batch")
+        return torch.stack([self.to_input(image) for image in images])
 
     def box_corners(self) -> np.ndarray | None:
         from cov2pose.viz import box_corners_from_models_info
 
-        box = self.card.box
+        box = self.card.box if self.card else None
         return box_corners_from_models_info(box) if box else None
 
 
@@ -176,10 +230,11 @@ def _predict_chunk(
     predictor: PosePredictor, chunk: list[Path], ids: list[int], vis_dir
 ) -> list[dict[str, Any]]:
     """The results rows of a batch of images (``ids``: their im_id), and their pictures."""
-    images = [read_image_checked(p, predictor.image_size) for p in chunk]
-    tic = time.perf_counter()
-    R, t, valid = predictor.predict_poses(torch.stack([predictor.to_input(im) for im in images]))
-    per_image = (time.perf_counter() - tic) / len(chunk)
+    from cov2pose.data.base import read_rgb
+
+    images = [read_rgb(p) for p in chunk]  # its size checked by to_input (and every header before)
+    poses = predictor.predict_poses(images)
+    R, t, valid = poses
     rows = [
         {
             "scene_id": 0,
@@ -188,7 +243,7 @@ def _predict_chunk(
             "score": float(valid[i]),  # 0: a fallback rotation, not an estimate
             "R": R[i],
             "t": t[i],
-            "time": per_image,
+            "time": poses.seconds_per_image,
             "image_path": str(path),
             "valid": bool(valid[i]),
         }
@@ -207,7 +262,7 @@ def _predict_chunk(
 
 
 def _check_header(path: Path, expected_size) -> None:
-    """The checks of :func:`read_image_checked` that need only the file's header."""
+    """The checks of :func:`read_image_checked` from the file's header alone (no decoding)."""
     from cov2pose.data.base import check_colour_mode, read_image_header
 
     mode, bands, size = read_image_header(path)

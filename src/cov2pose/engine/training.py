@@ -258,7 +258,7 @@ def build_network(cfg: Config):
     return model, split
 
 
-def build_datamodule(cfg: Config, obj_id: int, model, split, run_dir: Path):
+def build_datamodule(cfg: Config, obj_id: int, model, split):
     from cov2pose.engine.datamodule import PoseDataModule
 
     return PoseDataModule(
@@ -410,12 +410,10 @@ def check_inputs(cfg: Config, objects=None) -> None:
     """What can be checked before any file is read or written: the data root, the objects (BOP: in
     models_info.json), the accelerator, and that trainer.out_dir is new, empty or a training output."""
     from cov2pose._files import check_output_dir
+    from cov2pose.engine.datamodule import check_data_root
     from cov2pose.engine.device import check_accelerator, check_cpu_devices
 
-    if cfg.data.root is None:
-        raise ValueError("data.root is not set: pass data.root=/path/to/dataset on the command line")
-    if not Path(cfg.data.root).is_dir():
-        raise FileNotFoundError(f"data.root={cfg.data.root}: no such directory")
+    check_data_root(cfg.data.root)
     check_accelerator(cfg.trainer.accelerator)
     check_cpu_devices(cfg.trainer.accelerator, cfg.trainer.devices)
     check_output_dir(cfg.trainer.out_dir, "train", **_OUT_DIR)
@@ -526,7 +524,7 @@ def train_object(cfg: Config, obj_id: int, extra_callbacks: list[pl.Callback] | 
     run_dir = object_run_dir(cfg, obj_id)
     resume = resume_checkpoint(cfg, run_dir, obj_id)
     model, split = build_network(cfg)
-    datamodule = build_datamodule(cfg, obj_id, model, split, run_dir)
+    datamodule = build_datamodule(cfg, obj_id, model, split)
     module = build_module(cfg, obj_id, model, datamodule, split)
     trainer, faults = build_trainer(cfg, run_dir, list(extra_callbacks or []))
     claim_out_dir(cfg)  # the inputs are valid: only now is anything written
