@@ -16,7 +16,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -24,6 +24,9 @@ import torch
 from cov2pose.engine.checkpoint import BEST_NAME, read_card, resolve_checkpoint
 from cov2pose.engine.config import DataConfig
 from cov2pose.engine.model_card import ModelCard
+
+if TYPE_CHECKING:
+    from cov2pose.engine.prediction import PosePredictor
 
 ADD_S_KEY = "add(-s)"
 DEGENERATE_KEY = "degenerate_rotations"  # per object: poses whose rotation is the 6D fallback (score 0)
@@ -251,7 +254,9 @@ def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> di
     return result
 
 
-def _predict_split(predictor, target: CheckpointOnData, options: EvaluationOptions) -> Predictions:
+def _predict_split(
+    predictor: PosePredictor, target: CheckpointOnData, options: EvaluationOptions
+) -> Predictions:
     """Run the predictor over the split: poses in the dataset's unit, seconds per image, picture samples."""
     from torch.utils.data import DataLoader
     from tqdm.auto import tqdm
