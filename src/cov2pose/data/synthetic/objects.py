@@ -6,7 +6,8 @@ asymmetric in shape or appearance; the untextured ones get a fixed two-tone, str
 that no rotation leaves their appearance unchanged. Two more catalogue objects serve the CPU benchmark:
 ``bunny_plain`` (one uniform colour: a texture-less object, as most of LINEMOD's) and ``cup`` (a surface
 of revolution with horizontal colour bands: symmetric under every rotation about its axis, declared as BOP's
-``symmetries_continuous``).
+``symmetries_continuous``). A fourth, ``printed_box`` (:mod:`~cov2pose.data.synthetic.printed_box`), is a
+cuboid whose print alone breaks its shape's half-turn symmetries; none is declared for it.
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ class ObjectModel:
 
 def available_objects() -> tuple[str, ...]:
     """Names accepted by :func:`load_object_mesh`."""
-    return (*_CATALOGUE, *_PLAIN, "cup")
+    return (*_CATALOGUE, *_PLAIN, "cup", "printed_box")
 
 
 def _pybullet_data_dir() -> Path:
@@ -80,6 +81,10 @@ def load_object_mesh(name: str) -> ObjectModel:
     """Load a default object by name (see :data:`DEFAULT_OBJECTS`), centred and scaled to mm."""
     if name == "cup":
         return cup_model()
+    if name == "printed_box":
+        from cov2pose.data.synthetic.printed_box import printed_box_model
+
+        return printed_box_model()
     if name in _PLAIN:
         base, color = _PLAIN[name]
         model = load_object_mesh(base)
