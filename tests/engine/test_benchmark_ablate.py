@@ -18,12 +18,13 @@ TINY_MODEL = [
 ]
 
 
-def test_benchmark_config_is_lm_like_with_three_kinds_of_object():
+def test_benchmark_config_is_lm_like_with_four_kinds_of_object():
     from cov2pose.engine.config import load_config
 
     cfg = load_config("benchmark")
     scene = cfg.synth.scene
-    assert cfg.synth.objects == ("duck", "cup", "bunny_plain") and cfg.data.objects == (1, 2, 3)
+    assert cfg.synth.objects == ("duck", "cup", "bunny_plain", "printed_box")
+    assert cfg.data.objects == (1, 2, 3, 4)
     assert scene.elevation == (0.0, 90.0) and scene.azimuth == (0.0, 360.0)
     assert scene.inplane[0] <= -45.0 and scene.inplane[1] >= 45.0
     assert scene.min_visib_fract <= 0.3 and cfg.synth.occluders >= 1
@@ -35,13 +36,14 @@ def test_benchmark_runs_end_to_end_and_reports_each_object(tmp_path):
 
     out = tmp_path / "bench"
     metrics = run_demo(out, overrides=[*TINY_SYNTH, *TINY_MODEL], progress=False, pipeline=BENCHMARK)
-    assert set(metrics["per_object"]) == {"1", "2", "3"}
+    assert set(metrics["per_object"]) == {"1", "2", "3", "4"}
     info = json.loads((out / "data" / "models" / "models_info.json").read_text())
     assert "symmetries_continuous" in info["2"] and "symmetries_continuous" not in info["1"]
+    assert not any(key.startswith("symmetries") for key in info["4"])  # the printed box: its print breaks them
     assert metrics["per_object"]["2"]["symmetric"] and not metrics["per_object"]["1"]["symmetric"]
-    assert {"train obj 1", "train obj 2", "train obj 3", "evaluate"} <= set(metrics["timing_s"])
+    assert {"train obj 1", "train obj 2", "train obj 3", "train obj 4", "evaluate"} <= set(metrics["timing_s"])
     report = (out / "report.md").read_text()
-    assert "cov2pose benchmark" in report and "train obj 3" in report
+    assert "cov2pose benchmark" in report and "train obj 4" in report
     assert json.loads((out / ".cov2pose.json").read_text())["command"] == "benchmark"
     assert not (out / ".cov2pose-benchmark").exists()  # the one marker; the old one is only recognised
     # the synthetic data has depth: the BOP AR with all three errors, per object and over all targets

@@ -29,7 +29,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("cov2pose.cli.demo", "synthesise data, train, evaluate: the whole pipeline on the CPU"),
     "benchmark": (
         "cov2pose.cli.benchmark",
-        "the LM-O-like CPU benchmark: three objects, rendered to report",
+        "the LM-O-like CPU benchmark: four objects, rendered to report",
     ),
     "ablate": ("cov2pose.cli.ablate", "the paper's ablations or the symmetry pilot: variants x seeds"),
     "figure1": (

@@ -1,7 +1,8 @@
 """``cov2pose benchmark [--out DIR] [--quick]``: the LM-O-like CPU benchmark, rendered, trained, evaluated.
 
-Three objects (textured, symmetric, textureless), LINEMOD-like views, occlusion (configs/benchmark.yaml);
-a report with per-object and mean ADD(-S), rotation and translation errors and the wall time of each stage.
+Four objects (textured, symmetric, textureless, a printed box), LINEMOD-like views, occlusion
+(configs/benchmark.yaml); a report with per-object and mean ADD(-S), rotation and translation errors and the
+wall time of each stage.
 """
 
 from __future__ import annotations

@@ -1,7 +1,9 @@
 # The CPU benchmark (`cov2pose benchmark`): LM-O-like synthetic views at CPU scale, rendered end to end from
 # a seed (the same images for the same seed on any machine), one model per object.
-# - data: three objects — the duck (textured), a cup (rotationally symmetric about z, declared in
-#   models_info.json as BOP does: symmetries_continuous) and a bunny of one colour (no texture); LINEMOD-like
+# - data: four objects — the duck (textured), a cup (rotationally symmetric about z, declared in
+#   models_info.json as BOP does: symmetries_continuous), a bunny of one colour (no texture) and a printed
+#   box (a 60 x 40 x 90 mm cuboid whose print alone breaks its half-turn symmetries: none declared, so the
+#   plain loss must read the print; added after the measurements in docs/RECIPE.md); LINEMOD-like
 #   views (upper hemisphere, every azimuth, +-45 degrees about the optical axis), two occluders with object
 #   visibility down to 0.3, random backgrounds, noise and blur; 12,000 training and 300 test images, JPEG.
 # - recipe: the CPU recipe of docs/RECIPE.md (what won on this benchmark): the frozen early stages of the
@@ -12,7 +14,7 @@
 name: benchmark
 seed: 0
 synth:
-  objects: [duck, cup, bunny_plain]
+  objects: [duck, cup, bunny_plain, printed_box]
   n_train: 12000
   n_test: 300
   width: 320
@@ -31,7 +33,7 @@ data:
   kind: bop
   name: synthetic
   root: null  # set by `cov2pose benchmark` to DIR/data
-  objects: [1, 2, 3]
+  objects: [1, 2, 3, 4]
   train_splits: [train_pbr]
   test_split: test
   targets_only: true
