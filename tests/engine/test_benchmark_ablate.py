@@ -39,9 +39,10 @@ def test_benchmark_runs_end_to_end_and_reports_each_object(tmp_path):
     assert set(metrics["per_object"]) == {"1", "2", "3", "4"}
     info = json.loads((out / "data" / "models" / "models_info.json").read_text())
     assert "symmetries_continuous" in info["2"] and "symmetries_continuous" not in info["1"]
-    assert not any(key.startswith("symmetries") for key in info["4"])  # the printed box: its print breaks them
+    assert not any(key.startswith("symmetries") for key in info["4"])  # the printed box: its print breaks all
     assert metrics["per_object"]["2"]["symmetric"] and not metrics["per_object"]["1"]["symmetric"]
-    assert {"train obj 1", "train obj 2", "train obj 3", "train obj 4", "evaluate"} <= set(metrics["timing_s"])
+    stages = {"train obj 1", "train obj 2", "train obj 3", "train obj 4", "evaluate"}
+    assert stages <= set(metrics["timing_s"])
     report = (out / "report.md").read_text()
     assert "cov2pose benchmark" in report and "train obj 4" in report
     assert json.loads((out / ".cov2pose.json").read_text())["command"] == "benchmark"

@@ -11,9 +11,9 @@ from scipy.spatial.transform import Rotation
 from synth_helpers import read_json
 
 from cov2pose.data.synthetic import generate_dataset, load_object_mesh, mesh_diameter
-from cov2pose.data.synthetic.printed_box import BOX_EXTENTS_MM
+from cov2pose.data.synthetic.printed_box import BOX_EXTENTS_MM, FACES, face_print
 from cov2pose.data.synthetic.symmetry import model_symmetries
-from cov2pose.render import Instance, Light, RenderMesh, Renderer, project_points
+from cov2pose.render import Instance, Light, Renderer, RenderMesh, project_points
 
 EXTENTS = np.array([60.0, 40.0, 90.0])  # the box's sides along x, y, z (mm), as its docstring states
 SPACE_DIAGONAL = float(np.sqrt(60.0**2 + 40.0**2 + 90.0**2))
@@ -69,8 +69,6 @@ def test_a_half_turn_keeps_the_silhouette_but_not_the_image(renderer, axis):
 
 @pytest.mark.parametrize("face", range(6))
 def test_each_face_shows_its_print_upright_and_unmirrored_from_outside(box, renderer, face):
-    from cov2pose.data.synthetic.printed_box import FACES, face_print
-
     normal, right, background, accent, letter = FACES[face]
     n, u = np.asarray(normal, float), np.asarray(right, float)
     up = np.cross(n, u)

@@ -34,18 +34,22 @@ FACES = (
 )
 
 
-def printed_box_model(extents_mm=BOX_EXTENTS_MM) -> ObjectModel:
+def printed_box_model(extents_mm: tuple[float, float, float] = BOX_EXTENTS_MM) -> ObjectModel:
     """The printed box centred at the origin: 24 vertices (4 per face, flat normals, per-face UVs), 12
     outward-wound triangles, and its print as a texture atlas. No symmetry is declared: the detector
     judges the print (see :mod:`cov2pose.data.synthetic.symmetry`)."""
     half = np.asarray(extents_mm, dtype=np.float64) / 2.0
-    vertices, normals, uv, faces, tiles = [], [], [], [], []
+    vertices: list[np.ndarray] = []
+    normals: list[np.ndarray] = []
+    uv: list[tuple[float, float]] = []
+    faces: list[tuple[int, int, int]] = []
+    tiles: list[tuple[int, int, np.ndarray]] = []
     cell = int(np.ceil(max(extents_mm) * _TEXELS_PER_MM)) + 2 * _BORDER
     atlas_w, atlas_h = 3 * cell, 2 * cell
     for index, (normal, right, background, accent, letter) in enumerate(FACES):
         n, u = np.asarray(normal, dtype=np.float64), np.asarray(right, dtype=np.float64)
         v = np.cross(n, u)
-        width_mm, height_mm = 2 * np.abs(u) @ half, 2 * np.abs(v) @ half
+        width_mm, height_mm = float(2 * np.abs(u) @ half), float(2 * np.abs(v) @ half)
         col, row = index % 3, index // 3
         x0, y0 = col * cell + _BORDER, row * cell + _BORDER  # the face's top-left texel in the atlas
         w_px, h_px = round(width_mm * _TEXELS_PER_MM), round(height_mm * _TEXELS_PER_MM)
@@ -63,7 +67,9 @@ def printed_box_model(extents_mm=BOX_EXTENTS_MM) -> ObjectModel:
     return ObjectModel(name="printed_box", mesh=mesh, source="cov2pose.data.synthetic.printed_box")
 
 
-def face_print(height: int, width: int, background, accent, letter: str) -> np.ndarray:
+def face_print(
+    height: int, width: int, background: tuple[int, int, int], accent: tuple[int, int, int], letter: str
+) -> np.ndarray:
     """(height, width, 3) uint8 RGB print of one face, row 0 at its top: a band below the top edge, a
     large letter left of centre and a block in the lower right corner, none of them centred."""
     image = np.empty((height, width, 3), np.uint8)
@@ -80,11 +86,11 @@ def face_print(height: int, width: int, background, accent, letter: str) -> np.n
     return image
 
 
-def _atlas(height: int, width: int, tiles) -> np.ndarray:
+def _atlas(height: int, width: int, tiles: list[tuple[int, int, np.ndarray]]) -> np.ndarray:
     """The texture: each face's print at its place, with a border that repeats the print's edge."""
     atlas = np.zeros((height, width, 3), np.uint8)
     for x0, y0, image in tiles:
-        padded = cv2.copyMakeBorder(image, *(4 * [_BORDER]), cv2.BORDER_REPLICATE)
+        padded = np.pad(image, ((_BORDER, _BORDER), (_BORDER, _BORDER), (0, 0)), mode="edge")
         h, w = padded.shape[:2]
         atlas[y0 - _BORDER : y0 - _BORDER + h, x0 - _BORDER : x0 - _BORDER + w] = padded
     return atlas
