@@ -370,7 +370,8 @@ def check_in_view(models: list[ObjectModel], spec: SynthSpec) -> None:
     would lie beyond the far plane (a mesh in mm read as m: a building) or before the near plane."""
     from cov2pose.data.synthetic.layout import _depth_for_radius
 
-    f = float(min(spec.K[0, 0], spec.K[1, 1]))
+    K = spec.intrinsics()  # spec.K is null for the default camera
+    f = float(min(K[0, 0], K[1, 1]))
     smallest, largest = (a * min(spec.width, spec.height) / 2.0 for a in spec.scene.apparent_size)
     for model in models:
         far = _depth_for_radius(f, model.radius, smallest) + model.radius
