@@ -19,6 +19,10 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING, TypedDict
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack  # typing's own from Python 3.11
 
 
 @contextmanager
@@ -48,6 +52,20 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
 
 # ---------------------------------------------------------------- the write rule
 MARKER = ".cov2pose.json"
+
+
+class OutputDirRule(TypedDict, total=False):
+    """How a command recognises its output folder: the keywords of :func:`claim_output_dir`."""
+
+    accept: Iterable[str]
+    legacy: Callable[[Path], bool] | None
+    what: str
+
+
+class OutputDirCheck(OutputDirRule, total=False):
+    """The keywords of :func:`check_output_dir` and :func:`writing_into`: the rule and how to overwrite."""
+
+    overwrite_option: str | None
 
 
 def marker_command(folder: str | os.PathLike) -> str | None:
@@ -130,7 +148,7 @@ BACKUP = ".cov2pose-backup-"  # the previous output while the new one is swapped
 
 @contextmanager
 def writing_into(
-    path: str | os.PathLike, command: str, owned: Sequence[str] = (), **options
+    path: str | os.PathLike, command: str, owned: Sequence[str] = (), **options: Unpack[OutputDirCheck]
 ) -> Iterator[Path]:
     """The write rule for the span of a command: yields a staging folder inside ``path`` to write to.
 

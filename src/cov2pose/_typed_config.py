@@ -18,7 +18,7 @@ import types
 import typing
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Literal, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, TypeVar, overload
 
 import annotated_types as at
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, Strict, ValidationError
@@ -135,7 +135,8 @@ def _reason(error: Mapping[str, Any]) -> str:
 def _field_at(cls: type[Section], loc: Sequence[Any]) -> tuple[tuple[Any, ...], type[Section], Any]:
     """(path to the field, the section that has it, its FieldInfo) for an error location; the section
     itself and None when ``loc`` ends at a section (an unknown key or a check across keys)."""
-    owner, path = cls, ()
+    owner: type[Section] = cls
+    path: tuple[Any, ...] = ()
     for part in loc:
         field = owner.model_fields.get(part) if isinstance(part, str) else None
         if field is None:
@@ -277,6 +278,22 @@ def check_int(key: str, value: Any, minimum: int | None = None, *, optional: boo
         bound = "an integer" if minimum is None else f"an integer >= {minimum}"
         raise _fail(key, value, f"null or {bound}" if optional else bound)
     return value
+
+
+@overload
+def check_ints(
+    key: str,
+    value: Any,
+    length: int | None = None,
+    minimum: int = 1,
+    *,
+    optional: Literal[False] = False,
+    what: str = "",
+) -> tuple[int, ...]: ...
+@overload
+def check_ints(
+    key: str, value: Any, length: int | None = None, minimum: int = 1, *, optional: bool, what: str = ""
+) -> tuple[int, ...] | None: ...
 
 
 def check_ints(

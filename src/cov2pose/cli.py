@@ -38,12 +38,19 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+class CommandParser(argparse.ArgumentParser):
+    """An argument parser that knows its subcommands' parsers (``commands``: name -> parser)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.commands: dict[str, argparse.ArgumentParser] = {}
+
+
+def build_parser() -> CommandParser:
     """The ``cov2pose`` parser; ``parser.commands`` maps each subcommand to its own parser."""
-    parser = argparse.ArgumentParser(prog="cov2pose", description=__doc__.splitlines()[0])
+    parser = CommandParser(prog="cov2pose", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=_version())
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    parser.commands = {}
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=argparse.ArgumentParser)
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         module = importlib.import_module(module_name)
@@ -53,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> argparse.Namespace:
+def parse_args(parser: CommandParser, argv: list[str] | None = None) -> argparse.Namespace:
     """Parse the command line; a subcommand's options may come anywhere among its positional arguments
     (``cov2pose train demo --resume auto k=v`` = ``cov2pose train --resume auto demo k=v``)."""
     argv = list(sys.argv[1:] if argv is None else argv)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -83,7 +84,7 @@ def pairwise_se3(R: Tensor, t: Tensor, translation_scale: float | None = None) -
 
 def bin_by_pose_distance(
     pose_distance: Tensor, representation_distances: dict[str, Tensor], n_bins: int = 10
-):
+) -> dict[str, Any]:
     """Average each representation distance over pairs binned by pose distance (equal-width bins).
 
     Args:
@@ -102,7 +103,7 @@ def bin_by_pose_distance(
     x = pose_distance[i, j].double()
     edges = torch.linspace(float(x.min()), float(x.max()), n_bins + 1, dtype=torch.float64)
     which = torch.bucketize(x, edges[1:-1], right=True)
-    result = {
+    result: dict[str, Any] = {
         "edges": edges.tolist(),
         "centers": ((edges[1:] + edges[:-1]) / 2).tolist(),
         "counts": torch.bincount(which, minlength=n_bins).tolist(),
@@ -119,10 +120,10 @@ def spearman(x: Tensor, y: Tensor) -> float:
     """Spearman rank correlation of two 1-D tensors (ties get average ranks); NaN if one is constant."""
     from scipy.stats import spearmanr
 
-    x, y = x.cpu().numpy(), y.cpu().numpy()
-    if np.ptp(x) == 0 or np.ptp(y) == 0:
+    a, b = x.cpu().numpy(), y.cpu().numpy()
+    if np.ptp(a) == 0 or np.ptp(b) == 0:
         return float("nan")
-    return float(spearmanr(x, y).statistic)
+    return float(spearmanr(a, b).statistic)
 
 
 def bootstrap_spearman(

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,7 +86,7 @@ class BOPObjectDataset(PoseSampleDataset):
     def _collect(self, split: str, threshold: float, targets, wanted, progress: bool) -> list[_Record]:
         split_dir = self.root / split
         records = []
-        scene_ids = list_scene_ids(split_dir)
+        scene_ids: Iterable[int] = list_scene_ids(split_dir)
         if progress:
             from tqdm import tqdm
 

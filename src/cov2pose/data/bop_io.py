@@ -17,6 +17,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeGuard
 
 import numpy as np
 
@@ -53,7 +54,7 @@ def _int_keyed(content, path: Path, expected: str) -> dict[int, object]:
     return out
 
 
-def _is_number(value) -> bool:
+def _is_number(value) -> TypeGuard[int | float]:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
@@ -124,10 +125,15 @@ def load_models_info(root: str | os.PathLike, models_dir: str | os.PathLike | No
     folder = Path(models_dir) if models_dir is not None else find_models_dir(root)
     path = folder / "models_info.json"
     expected = "{obj_id: {diameter, min_x.., size_x.., [symmetries_discrete], [symmetries_continuous]}}"
-    info = _int_keyed(load_json(path, expected), path, expected)
-    for obj_id, entry in info.items():
+    info: dict[int, dict] = {}
+    for obj_id, entry in _int_keyed(load_json(path, expected), path, expected).items():
         diameter = entry.get("diameter") if isinstance(entry, dict) else None
-        if not _is_number(diameter) or not np.isfinite(diameter) or diameter <= 0:
+        if (
+            not isinstance(entry, dict)
+            or not _is_number(diameter)
+            or not np.isfinite(diameter)
+            or diameter <= 0
+        ):
             raise BOPFormatError(
                 f"{path}: object {obj_id}: expected a positive number 'diameter' (mm), got {diameter!r}"
             )
@@ -138,6 +144,7 @@ def load_models_info(root: str | os.PathLike, models_dir: str | os.PathLike | No
                     f"{path}: object {obj_id}: expected a finite number '{key}' (mm), got {value!r}"
                 )
         _check_symmetries(entry, path, f"object {obj_id}")
+        info[obj_id] = entry
     return info
 
 
@@ -176,6 +183,8 @@ def load_model_points(
         raise FileNotFoundError(f"{path}: file not found; expected the PLY model of object {obj_id}")
     try:
         geometry = trimesh.load(path, process=False, force="mesh")
+        if not isinstance(geometry, (trimesh.Trimesh, trimesh.PointCloud)):
+            raise TypeError(f"got a {type(geometry).__name__}")
         points = np.asarray(geometry.vertices, dtype=np.float64)
         faces = len(getattr(geometry, "faces", ()))
     except Exception as exc:  # trimesh raises many types for broken files

@@ -135,8 +135,8 @@ class PhotometricAugmentation:
         if not 0.0 <= noise_std[0] <= noise_std[1]:
             raise ValueError(f"noise_std={noise_std}: expected 0 <= low <= high")
         self.brightness, self.contrast, self.saturation, self.hue = brightness, contrast, saturation, hue
-        self.blur_prob, self.blur_sigma = blur_prob, tuple(blur_sigma)
-        self.noise_prob, self.noise_std = noise_prob, tuple(noise_std)
+        self.blur_prob, self.blur_sigma = blur_prob, (float(blur_sigma[0]), float(blur_sigma[1]))
+        self.noise_prob, self.noise_std = noise_prob, (float(noise_std[0]), float(noise_std[1]))
         self.seed = seed
         self._rng: np.random.Generator | None = None
         self._rng_worker: int | None = None

@@ -35,8 +35,11 @@ def file_fingerprints(paths: Iterable[str | os.PathLike]) -> list[tuple[str, str
     prints = []
     for path in paths:
         resolved = Path(path).resolve()
+        digest = hashlib.sha256()
         with open(resolved, "rb") as f:
-            prints.append((str(resolved), hashlib.file_digest(f, "sha256").hexdigest()))
+            for block in iter(lambda: f.read(1 << 20), b""):  # hashlib.file_digest is Python >= 3.11
+                digest.update(block)
+        prints.append((str(resolved), digest.hexdigest()))
     return prints
 
 

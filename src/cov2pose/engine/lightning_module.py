@@ -18,6 +18,7 @@ import torch
 
 from cov2pose.engine.config import OptimConfig
 from cov2pose.engine.model_card import ModelCard
+from cov2pose.models.network import Cov2Pose
 from cov2pose.pose import (
     LossOptions,
     TranslationNormalizer,
@@ -32,7 +33,7 @@ class NonFiniteLossError(RuntimeError):
     """The training loss became NaN or Inf; the run stops and keeps its last good checkpoint."""
 
 
-def forward_pose(model: torch.nn.Module, batch: dict[str, Any], split=None) -> dict[str, torch.Tensor]:
+def forward_pose(model: Cov2Pose, batch: dict[str, Any], split=None) -> dict[str, torch.Tensor]:
     """The network's output dict for a batch of images, or of cached features.
 
     Cached features are the backbone's output, or with a :class:`BackboneSplit` its frozen prefix's output.
@@ -79,9 +80,13 @@ class PoseLitModule(pl.LightningModule):
         split: a BackboneSplit (its prefix is frozen at every epoch start), or None.
     """
 
+    points: torch.Tensor | None  # buffers (None: not registered), set in __init__
+    symmetry_rotations: torch.Tensor | None
+    symmetry_axis: torch.Tensor | None
+
     def __init__(
         self,
-        model: torch.nn.Module,
+        model: Cov2Pose,
         optim: OptimConfig,
         normalizer: TranslationNormalizer,
         points: torch.Tensor | None = None,
@@ -251,10 +256,10 @@ class PoseLitModule(pl.LightningModule):
         """The run's card with the normaliser and the training state (epoch, step, finite metrics) of now."""
         if self.card is None:
             raise ValueError("PoseLitModule: built without a model card; pass card=ModelCard(...)")
-        metrics = {}
+        metrics: dict[str, float] = {}
         if self._trainer is not None:
-            for key, value in self.trainer.callback_metrics.items():
-                value = float(value)
+            for key, tensor in self.trainer.callback_metrics.items():
+                value = float(tensor)
                 if math.isfinite(value):
                     metrics[key] = value
         return dataclasses.replace(

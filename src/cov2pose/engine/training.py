@@ -36,7 +36,7 @@ from lightning.pytorch.callbacks import Checkpoint, ModelCheckpoint
 from lightning.pytorch.utilities.exceptions import SIGTERMException
 from lightning.pytorch.utilities.warnings import PossibleUserWarning
 
-from cov2pose._files import atomic_path
+from cov2pose._files import OutputDirRule, atomic_path
 from cov2pose.engine.checkpoint import (
     BEST_NAME,
     LAST_NAME,
@@ -403,7 +403,7 @@ def _is_training_run(folder: Path) -> bool:
     )
 
 
-_OUT_DIR = {"legacy": _is_training_run, "what": "trainer.out_dir"}
+_OUT_DIR: OutputDirRule = {"legacy": _is_training_run, "what": "trainer.out_dir"}
 
 
 def check_inputs(cfg: Config, objects=None) -> None:

@@ -53,7 +53,8 @@ def symmetry_transformations(
         matrix = np.asarray(matrix, dtype=np.float64).reshape(4, 4)
         discrete_R.append(matrix[:3, :3])
         discrete_t.append(matrix[:3, 3])
-    continuous_R, continuous_t = [], []
+    continuous_R: list[np.ndarray] = []
+    continuous_t: list[np.ndarray] = []
     for symmetry in model_info.get("symmetries_continuous", []):
         axis = np.asarray(symmetry["axis"], dtype=np.float64)
         offset = np.asarray(symmetry["offset"], dtype=np.float64).reshape(3)
@@ -225,11 +226,11 @@ def vsd_errors(
     visib_gt = _visible(dist_test, dist_gt, delta)
     visib_est = _visible(dist_test, dist_est, delta) | (visib_gt & (dist_est > 0))
     inter, union = visib_gt & visib_est, (visib_gt | visib_est).sum()
-    taus = np.asarray(taus, dtype=np.float64)
+    tau = np.asarray(taus, dtype=np.float64)
     if union == 0:
-        return np.ones(len(taus))
+        return np.ones(len(tau))
     dists = np.abs(dist_gt[inter] - dist_est[inter]) / diameter
-    mismatched = (dists[None, :] >= taus[:, None]).sum(axis=1)
+    mismatched = (dists[None, :] >= tau[:, None]).sum(axis=1)
     return (mismatched + (union - inter.sum())) / float(union)
 
 

@@ -59,7 +59,7 @@ def adi(R_est, t_est, R_gt, t_gt, pts) -> float:
     pts = _points(pts)
     tree = cKDTree(pts @ R_est.T + t_est)
     dist, _ = tree.query(pts @ R_gt.T + t_gt, k=1)
-    return float(dist.mean())
+    return float(np.mean(dist))
 
 
 def _pose_pairs(R_est, t_est, R_gt, t_gt):
@@ -92,7 +92,7 @@ def adi_batch(R_est, t_est, R_gt, t_gt, pts) -> np.ndarray:
     rel_t = np.einsum("nji,nj->ni", R_est, t_gt - t_est)
     out = np.empty(len(R_est))
     for i in range(len(R_est)):
-        out[i] = tree.query(pts @ rel_R[i].T + rel_t[i], k=1)[0].mean()
+        out[i] = np.mean(tree.query(pts @ rel_R[i].T + rel_t[i], k=1)[0])
     return out
 
 
@@ -123,14 +123,17 @@ def add_s_correct(
     R_est, t_est, R_gt, t_gt, pts, diameter: float, symmetric: bool, threshold: float = 0.1
 ) -> bool:
     """Whether a pose is correct under ADD(-S) at ``threshold`` (default 10%) of the diameter."""
-    return is_pose_correct(add_s_error(R_est, t_est, R_gt, t_gt, pts, symmetric), diameter, threshold)
+    return bool(is_pose_correct(add_s_error(R_est, t_est, R_gt, t_gt, pts, symmetric), diameter, threshold))
 
 
 def add_s_correct_batch(
     R_est, t_est, R_gt, t_gt, pts, diameter: float, symmetric: bool, threshold: float = 0.1
 ) -> np.ndarray:
     """Boolean (N,) ADD(-S) correctness of N poses."""
-    return is_pose_correct(add_s_error_batch(R_est, t_est, R_gt, t_gt, pts, symmetric), diameter, threshold)
+    correct = is_pose_correct(
+        add_s_error_batch(R_est, t_est, R_gt, t_gt, pts, symmetric), diameter, threshold
+    )
+    return np.asarray(correct)
 
 
 def accuracy_percent(correct) -> float:

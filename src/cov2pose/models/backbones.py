@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import difflib
 import socket
+from collections.abc import Callable
 from pathlib import Path
+from typing import cast
 
 import timm
 import torch
@@ -65,7 +67,7 @@ class Backbone(nn.Module):
         """(B, 3, H, W) -> (B, C, h, w) feature map, or (B, T, D) patch tokens for ``kind == "tokens"``."""
         if self.channels_last:
             images = images.contiguous(memory_format=torch.channels_last)
-        features = self.model.forward_features(images)
+        features = _forward_features(self.model, images)
         if self.kind == "tokens":
             return features[:, self.num_prefix_tokens :]
         if self._nhwc:
@@ -158,6 +160,7 @@ def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"backbone weights file not found: {path}")
+    state_dict: object  # a file's content: checked below
     if path.suffix == ".safetensors":
         from safetensors.torch import load_file
 
@@ -243,9 +246,14 @@ def _hub_reachable(host: str = "huggingface.co", timeout: float = 2.0) -> bool:
         return False
 
 
+def _forward_features(model: nn.Module, images: torch.Tensor) -> torch.Tensor:
+    """``model.forward_features(images)``: every timm model has it; ``nn.Module``'s type does not say so."""
+    return cast(Callable[[torch.Tensor], torch.Tensor], model.forward_features)(images)
+
+
 def _probe_output_layout(model: nn.Module) -> tuple[str, int, bool]:
     """(kind, channels, nhwc) of ``model.forward_features`` from one tiny forward pass."""
-    channels = int(model.num_features)
+    channels = int(cast(int, model.num_features))
     cfg = getattr(model, "pretrained_cfg", {}) or {}
     size = cfg.get("input_size", (3, 224, 224))[1:] if cfg.get("fixed_input_size") else (64, 64)
     size = getattr(getattr(model, "patch_embed", None), "img_size", None) or size
@@ -254,7 +262,7 @@ def _probe_output_layout(model: nn.Module) -> tuple[str, int, bool]:
     try:
         with torch.no_grad():
             param = next(model.parameters())
-            out = model.forward_features(torch.zeros(1, 3, *size, dtype=param.dtype, device=param.device))
+            out = _forward_features(model, torch.zeros(1, 3, *size, dtype=param.dtype, device=param.device))
     finally:
         model.train(was_training)
     if out.ndim == 3:

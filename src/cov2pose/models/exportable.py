@@ -29,6 +29,7 @@ from torch import Tensor, nn
 from cov2pose.models.heads import EulerSPDHead, SPDPoseHead
 from cov2pose.models.network import Cov2Pose
 from cov2pose.pose import factor_to_pose_unchecked, valid_6d
+from cov2pose.spd import SPDNet
 
 __all__ = ["ExportablePoseNetwork", "rectify_eigenvalues", "spdnet_traceable"]
 
@@ -40,13 +41,13 @@ def rectify_eigenvalues(x: Tensor, eps: float) -> Tensor:
     return x + (eigenvectors * lift.unsqueeze(-2)) @ eigenvectors.mT
 
 
-def spdnet_traceable(spdnet: nn.Module, x: Tensor) -> Tensor:
+def spdnet_traceable(spdnet: SPDNet, x: Tensor) -> Tensor:
     """An ``SPDNet``'s forward (BiMap + ReEig blocks) without checks: (..., n, n) -> (..., m, m)."""
-    for index, bimap in enumerate(spdnet.bimap_layers):
+    for bimap, reeig in spdnet.blocks():
         y = bimap.weight.mT @ (x @ bimap.weight)
         x = 0.5 * (y + y.mT)
-        if len(spdnet.reeig_layers):
-            x = rectify_eigenvalues(x, float(spdnet.reeig_layers[index].eps))
+        if reeig is not None:
+            x = rectify_eigenvalues(x, float(reeig.eps))
     return x
 
 
@@ -66,6 +67,11 @@ class ExportablePoseNetwork(nn.Module):
         t_min, t_range: the checkpoint's TranslationNormalizer (t = t_norm * t_range + t_min, per axis).
         image_size: (H, W) of the images the graph takes; None: the network's input size (no resize).
     """
+
+    mean: Tensor  # buffers: (3, 1, 1) ImageNet statistics, (3,) normaliser of t
+    std: Tensor
+    t_min: Tensor
+    t_range: Tensor
 
     def __init__(
         self,

@@ -21,13 +21,15 @@ from torch import Tensor, nn
 
 from cov2pose.models.backbones import Backbone, create_backbone
 from cov2pose.models.config import ModelConfig
-from cov2pose.models.heads import PoseHead, build_head
+from cov2pose.models.heads import PoseHead, PoseOutput, build_head
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
 class Cov2Pose(nn.Module):
     """Backbone + pose head. ``config`` is the network's ModelConfig (it goes into checkpoint metadata)."""
+
+    feature_shape: tuple[int, ...]  # the backbone's output for one image; set by build_model
 
     def __init__(self, backbone: Backbone, head: PoseHead, config: ModelConfig):
         super().__init__()
@@ -39,7 +41,7 @@ class Cov2Pose(nn.Module):
         if self.freeze_backbone:
             self.backbone.requires_grad_(False)
 
-    def forward(self, images: Tensor) -> dict[str, Tensor | None]:
+    def forward(self, images: Tensor) -> PoseOutput:
         """images (B, 3, H, W) -> {"R": (B, 3, 3), "t": (B, 3) normalised, "u", "v": (B, 3), "spd"}."""
         self.check_images(images)
         features = self.extract_features(images)  # (B, C, h, w) CNN map, or (B, T, D) ViT patch tokens

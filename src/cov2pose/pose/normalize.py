@@ -137,7 +137,7 @@ class TranslationNormalizer:
         return t * t_range + t_min
 
     def to_dict(self) -> dict[str, Any]:
-        if not self.fitted:
+        if self.t_min is None or self.t_range is None:
             raise RuntimeError("TranslationNormalizer: not fitted; nothing to serialise")
         return {
             "format_version": _FORMAT_VERSION,
@@ -177,7 +177,7 @@ class TranslationNormalizer:
         return cls.from_dict(d)
 
     def __repr__(self) -> str:
-        if not self.fitted:
+        if self.t_min is None or self.t_range is None:
             return "TranslationNormalizer(unfitted)"
         t_min = ", ".join(f"{x:.6g}" for x in self.t_min)
         t_range = ", ".join(f"{x:.6g}" for x in self.t_range)

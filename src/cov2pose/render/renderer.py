@@ -106,7 +106,7 @@ class Light:
     direction: Sequence[float] = (0.0, -0.5, -1.0)
     ambient: float = 0.4
     diffuse: float = 0.7
-    color: Sequence[float] = (1.0, 1.0, 1.0)
+    color: Sequence[float] | np.ndarray = (1.0, 1.0, 1.0)
 
 
 @dataclass
@@ -119,7 +119,7 @@ class Instance:
     key: str
     R: np.ndarray
     t: np.ndarray
-    tint: Sequence[float] = (1.0, 1.0, 1.0)
+    tint: Sequence[float] | np.ndarray = (1.0, 1.0, 1.0)
 
 
 @dataclass

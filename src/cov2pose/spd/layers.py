@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 from torch import Tensor, nn
@@ -179,9 +180,17 @@ class SPDNet(nn.Module):
         )
         self.reeig_layers = nn.ModuleList(ReEig(eps) for _ in dims[1:]) if rectify else nn.ModuleList()
 
+    def blocks(self) -> list[tuple[BiMap, ReEig | None]]:
+        """(BiMap, ReEig) of each block in order; the ReEig is None with ``rectify=False``."""
+        reeigs = list(self.reeig_layers) if len(self.reeig_layers) else [None] * len(self.bimap_layers)
+        # the ModuleLists hold only what __init__ put there: BiMap and ReEig layers
+        return [
+            (cast(BiMap, b), cast("ReEig | None", r)) for b, r in zip(self.bimap_layers, reeigs, strict=True)
+        ]
+
     def forward(self, x: Tensor) -> Tensor:
-        for index, bimap in enumerate(self.bimap_layers):
+        for bimap, reeig in self.blocks():
             x = bimap(x)
-            if len(self.reeig_layers):
-                x = self.reeig_layers[index]._forward_symmetric(x)
+            if reeig is not None:
+                x = reeig._forward_symmetric(x)
         return x

@@ -75,5 +75,6 @@ class StiefelParameter(nn.Parameter):
     def __reduce_ex__(self, protocol):
         return _rebuild_stiefel_parameter, (self.data, self.requires_grad)
 
-    def __repr__(self) -> str:
+    # torch types Tensor.__repr__ through a decorator that leaves a nameless keyword: no override matches it
+    def __repr__(self) -> str:  # type: ignore[override]
         return "StiefelParameter containing:\n" + repr(self.data)

@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cov2pose.render.camera import project_points
 
@@ -20,7 +21,7 @@ BOX_EDGES: tuple[tuple[int, int], ...] = tuple(
 )
 
 
-def box_corners(lower: Sequence[float], upper: Sequence[float]) -> np.ndarray:
+def box_corners(lower: ArrayLike, upper: ArrayLike) -> np.ndarray:
     """The 8 corners (8, 3) of the axis-aligned box [lower, upper] in object coordinates."""
     lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
     if lo.shape != (3,) or hi.shape != (3,):

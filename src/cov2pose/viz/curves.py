@@ -103,8 +103,8 @@ def plot_accuracy_curves(
     plt = pyplot()
     thresholds = np.linspace(0.0, max_fraction, 301)
     fig, ax = plt.subplots(figsize=(5, 3.6))
-    for label, errors in relative_errors.items():
-        errors = np.asarray(errors, dtype=np.float64)
+    for label, values in relative_errors.items():
+        errors = np.asarray(values, dtype=np.float64)
         if errors.size == 0:
             continue
         accuracy = (errors[None, :] < thresholds[:, None]).mean(axis=1) * 100.0

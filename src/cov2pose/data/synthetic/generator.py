@@ -16,11 +16,12 @@ import queue
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.special import ndtri
 
-from cov2pose._files import check_output_dir, holds_output, marker_command, writing_into
+from cov2pose._files import OutputDirCheck, check_output_dir, holds_output, marker_command, writing_into
 from cov2pose.data.synthetic.layout import place_occluders, place_targets
 from cov2pose.data.synthetic.objects import (
     DEFAULT_OBJECTS,
@@ -34,6 +35,9 @@ from cov2pose.data.synthetic.spec import SynthSpec, check_count
 from cov2pose.data.synthetic.symmetry import model_symmetries
 from cov2pose.errors import UserError
 from cov2pose.render import Instance, Light, project_points
+
+if TYPE_CHECKING:
+    from multiprocessing.queues import Queue
 
 SPLITS = (("train_pbr", 0), ("test", 1))
 FIXED_BACKGROUND_SEED = 1  # scene.background="fixed": the one background every image shows
@@ -240,7 +244,9 @@ class SceneRenderer:
             rgb = cv2.add(rgb, noise, dtype=cv2.CV_8U)
         return rgb
 
-    def run_job(self, job: SceneJob, out_dir: Path, on_image: Callable[[], None] | None = None) -> list[dict]:
+    def run_job(
+        self, job: SceneJob, out_dir: Path, on_image: Callable[[], object] | None = None
+    ) -> list[dict]:
         """Render and write one scene; return its test targets (BOP'19: instances visible >= 10%)."""
         from cov2pose.data.synthetic.bop_writer import SceneWriter
 
@@ -276,10 +282,10 @@ class SceneRenderer:
 # ---------------------------------------------------------------- worker processes (spawn)
 _STATE: SceneRenderer | None = None
 _INIT_ERROR: BaseException | None = None
-_PROGRESS = None
+_PROGRESS: Queue | None = None
 
 
-def _worker_init(state_args: tuple, progress_queue, rasteriser_threads: int) -> None:
+def _worker_init(state_args: tuple, progress_queue: Queue, rasteriser_threads: int) -> None:
     global _STATE, _PROGRESS, _INIT_ERROR
     _PROGRESS = progress_queue
     # llvmpipe starts one rasteriser thread per core in every process: share the cores among workers
@@ -292,9 +298,10 @@ def _worker_init(state_args: tuple, progress_queue, rasteriser_threads: int) -> 
 
 
 def _worker_run(job: SceneJob, out_dir: str) -> list[dict]:
-    if _STATE is None:
+    if _STATE is None or _PROGRESS is None:
         raise RuntimeError(f"a synth worker could not start its renderer: {_INIT_ERROR}") from _INIT_ERROR
-    return _STATE.run_job(job, Path(out_dir), on_image=lambda: _PROGRESS.put(1))
+    progress = _PROGRESS
+    return _STATE.run_job(job, Path(out_dir), on_image=lambda: progress.put(1))
 
 
 GENERATOR = "cov2pose.data.synthetic"  # dataset_info.json's "generator"
@@ -318,7 +325,7 @@ def writing_dataset(out_dir: Path, overwrite: bool):
     return writing_into(out_dir, "synth", (*OWNED_ENTRIES, ".*.partial"), **options)
 
 
-def _check_dataset_dir(out_dir: Path, overwrite: bool) -> dict:
+def _check_dataset_dir(out_dir: Path, overwrite: bool) -> OutputDirCheck:
     """Raise unless synth may write into ``out_dir`` (nothing is written); the options of that check."""
     option = None if overwrite else "--overwrite (overwrite=True)"
     complete = (out_dir / "dataset_info.json").is_file()
@@ -327,7 +334,11 @@ def _check_dataset_dir(out_dir: Path, overwrite: bool) -> dict:
             f"output folder {out_dir}: holds an incomplete dataset (no dataset_info.json: an interrupted "
             f"`cov2pose synth`); pass {option} to replace it (nothing was changed)"
         )
-    options = {"legacy": _written_by_generator, "what": "output folder", "overwrite_option": option}
+    options: OutputDirCheck = {
+        "legacy": _written_by_generator,
+        "what": "output folder",
+        "overwrite_option": option,
+    }
     check_output_dir(out_dir, "synth", **options)
     return options
 

@@ -15,6 +15,13 @@ from cov2pose.viz import box_corners_from_models_info, draw_box
 _COLORS = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180)]
 
 
+def _imread(path: Path, flags: int) -> np.ndarray:
+    image = cv2.imread(str(path), flags)
+    if image is None:
+        raise FileNotFoundError(f"{path}: missing or not an image")
+    return image
+
+
 def write_preview(root, path=None, split: str = "train_pbr", count: int = 8, columns: int = 4) -> Path:
     """Draw the first ``count`` images of ``split`` in a grid; return the PNG path (root/preview.png)."""
     root = Path(root)
@@ -26,11 +33,11 @@ def write_preview(root, path=None, split: str = "train_pbr", count: int = 8, col
         cams = json.loads((scene_dir / "scene_camera.json").read_text())
         for im_key in sorted(gts, key=int):
             rgb_path = next((scene_dir / "rgb").glob(f"{int(im_key):06d}.*"))
-            image = cv2.imread(str(rgb_path))
+            image = _imread(rgb_path, cv2.IMREAD_COLOR)
             K = np.array(cams[im_key]["cam_K"]).reshape(3, 3)
             for gt_idx, gt in enumerate(gts[im_key]):
                 color = _COLORS[(gt["obj_id"] - 1) % len(_COLORS)][::-1]
-                mask = cv2.imread(str(scene_dir / "mask_visib" / f"{int(im_key):06d}_{gt_idx:06d}.png"), 0)
+                mask = _imread(scene_dir / "mask_visib" / f"{int(im_key):06d}_{gt_idx:06d}.png", 0)
                 contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
                 cv2.drawContours(image, contours, -1, color, 1)
                 R, t = np.array(gt["cam_R_m2c"]).reshape(3, 3), np.array(gt["cam_t_m2c"])

@@ -86,7 +86,7 @@ def is_symmetry(
     distance, index = tree.query(moved, k=8)
     limit = tolerance * samples.diameter
     # Sampling leaves gaps of about the mean sample spacing: allow that on top of the tolerance.
-    spacing = float(np.median(tree.query(samples.points, k=2)[0][:, 1]))
+    spacing = float(np.median(np.asarray(tree.query(samples.points, k=2)[0])[:, 1]))
     close = distance <= limit + 2.0 * spacing
     color_gap = np.abs(samples.colors[index] - samples.colors[:, None, :]).max(axis=-1)
     matched = np.any(close & (color_gap <= color_tolerance), axis=1)
@@ -129,11 +129,13 @@ def detect_symmetries(samples: SurfaceSamples, tolerance: float = 0.01, color_to
     """
     tree = cKDTree(samples.points)
 
-    def passes(motion) -> bool:
-        return is_symmetry(samples, *motion, tolerance, color_tolerance, tree)
+    def passes(motion: tuple[np.ndarray, np.ndarray]) -> bool:
+        R, t = motion
+        return is_symmetry(samples, R, t, tolerance, color_tolerance, tree)
 
     center = samples.centroid
-    continuous, discrete = [], []
+    continuous: list[dict[str, list[float]]] = []
+    discrete: list[tuple[np.ndarray, np.ndarray]] = []
     for axis in candidate_axes(samples.points):
         if all(passes(_rotation_about(axis, angle, center)) for angle in CONTINUOUS_TEST_ANGLES):
             axis = _canonical_sign(axis)
@@ -146,7 +148,7 @@ def detect_symmetries(samples: SurfaceSamples, tolerance: float = 0.01, color_to
             discrete += [turn for turn in turns if passes(turn)]
     axes = [np.asarray(c["axis"]) for c in continuous]
     kept = _modulo_continuous(_close_group(discrete), axes)
-    result = {}
+    result: dict[str, list[dict[str, list[float]]] | list[list[float]]] = {}
     if continuous:
         result["symmetries_continuous"] = continuous
     if kept:

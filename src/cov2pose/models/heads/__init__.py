@@ -15,10 +15,12 @@ token_spd  ViT patch-token covariance (T x T) -> SPDNet -> SPD(4)          suppl
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 
 from cov2pose._typed_config import check_ints
-from cov2pose.models.heads.base import PoseHead, auto_spd_dims, check_spd_dims
+from cov2pose.models.heads.base import PoseHead, PoseOutput, auto_spd_dims, check_spd_dims, pool_size
 from cov2pose.models.heads.euclidean import CovarianceMLPHead, GlobalPoolMLPHead
 from cov2pose.models.heads.spd import EulerSPDHead, SPDPoseHead
 
@@ -42,6 +44,7 @@ __all__ = [
     "EulerSPDHead",
     "GlobalPoolMLPHead",
     "PoseHead",
+    "PoseOutput",
     "SPDPoseHead",
     "auto_spd_dims",
     "build_head",
@@ -71,7 +74,7 @@ def build_head(
     name: str,
     feature_shape: tuple[int, ...],
     *,
-    spd_dims: list[int] | None = None,
+    spd_dims: Sequence[int] | None = None,
     pool_to: tuple[int, int] | None = None,
     reeig_eps: float = 1e-4,
     reeig: bool = True,
@@ -132,4 +135,4 @@ def _check_fits_features(name: str, kind: str, pool_to) -> tuple[int, int] | Non
         return None
     if kind != "map" or name == "channel_spd":
         raise ValueError(f"pool_to (spatial downsampling) does not apply to head {name!r}; use null")
-    return check_ints("pool_to", pool_to, 2, what="[h, w], positive integers, or null")
+    return pool_size(check_ints("pool_to", pool_to, 2, what="[h, w], positive integers, or null"))

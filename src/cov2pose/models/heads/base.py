@@ -16,7 +16,9 @@ float32 so the rest of the pipeline sees one dtype; "spd" stays in the head's dt
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from contextlib import AbstractContextManager
+from typing import TypedDict
 
 import torch
 from torch import Tensor, nn
@@ -53,6 +55,14 @@ def auto_spd_dims(n: int, out_dim: int = 4, n_layers: int = 4) -> list[int]:
     return dims
 
 
+def pool_size(pool_to: Sequence[int] | None) -> tuple[int, int] | None:
+    """``pool_to`` (h, w) as a tuple of two ints (a YAML list too), or None: no pooling."""
+    if pool_to is None:
+        return None
+    h, w = pool_to
+    return int(h), int(w)
+
+
 def check_spd_dims(dims, n: int, out_dim: int, head: str, what: str) -> list[int]:
     """Validate user-given SPD head sizes: integers, non-increasing, first == n, last == out_dim."""
     expected = "a list of at least 2 positive integers"
@@ -76,6 +86,18 @@ def full_precision(device: torch.device) -> AbstractContextManager:
     return torch.autocast(device_type=device.type, enabled=False)
 
 
+class PoseOutput(TypedDict):
+    """A head's output: R (B, 3, 3), normalised t (B, 3), the 6D halves u, v (B, 3) (None for the Euler
+    head), the reduced SPD matrix (None for the Euclidean heads) and valid (B,) bool."""
+
+    R: Tensor
+    t: Tensor
+    u: Tensor | None
+    v: Tensor | None
+    spd: Tensor | None
+    valid: Tensor
+
+
 class PoseHead(nn.Module):
     """Base class of the pose heads; see the module docstring for the pool -> reduce -> decode steps.
 
@@ -97,10 +119,10 @@ class PoseHead(nn.Module):
     def reduce(self, pooled: Tensor) -> Tensor:
         raise NotImplementedError
 
-    def decode(self, reduced: Tensor) -> dict[str, Tensor | None]:
+    def decode(self, reduced: Tensor) -> PoseOutput:
         raise NotImplementedError
 
-    def forward(self, features: Tensor) -> dict[str, Tensor | None]:
+    def forward(self, features: Tensor) -> PoseOutput:
         """features (B, C, h, w) or (B, T, D) -> dict with "R", "t", "u", "v", "spd" and "valid" (B,) bool:
         False where the rotation is the fallback of a degenerate 6D output (``cov2pose.pose.valid_6d``)."""
         return self.decode(self.reduce(self.pool(features)))
@@ -119,7 +141,7 @@ class PoseHead(nn.Module):
             raise ValueError(f"{type(self).__name__}: expected a {layout}, got {shape}")
 
 
-def split_pose_vector(y: Tensor) -> dict[str, Tensor | None]:
+def split_pose_vector(y: Tensor) -> PoseOutput:
     """(B, 9) regression output [u (3), v (3), t (3)] -> the head dict (R by Gram-Schmidt, spd None)."""
     y = y.to(OUTPUT_DTYPE)
     u, v, t = y[..., 0:3], y[..., 3:6], y[..., 6:9]

@@ -8,7 +8,14 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from cov2pose.models.heads.base import PoseHead, full_precision, init_pose_regressor, split_pose_vector
+from cov2pose.models.heads.base import (
+    PoseHead,
+    PoseOutput,
+    full_precision,
+    init_pose_regressor,
+    pool_size,
+    split_pose_vector,
+)
 from cov2pose.spd import spatial_covariance
 
 
@@ -24,6 +31,8 @@ class CovarianceMLPHead(PoseHead):
     For N = 289 the first layer alone has 41,905 x 256 = 10.7 M weights.
     """
 
+    triu_flat_index: Tensor
+
     def __init__(
         self,
         n: int,
@@ -33,7 +42,7 @@ class CovarianceMLPHead(PoseHead):
     ):
         super().__init__(dtype=dtype)
         self.n = n
-        self.pool_to = tuple(pool_to) if pool_to is not None else None
+        self.pool_to = pool_size(pool_to)
         rows, cols = torch.triu_indices(n, n)
         self.register_buffer("triu_flat_index", rows * n + cols, persistent=False)
         self.mlp = _mlp(n * (n + 1) // 2, hidden, dtype)
@@ -51,7 +60,7 @@ class CovarianceMLPHead(PoseHead):
         with full_precision(pooled.device):
             return self.mlp(pooled.flatten(-2)[..., self.triu_flat_index].to(self.dtype))
 
-    def decode(self, reduced: Tensor) -> dict[str, Tensor | None]:
+    def decode(self, reduced: Tensor) -> PoseOutput:
         return split_pose_vector(reduced)
 
 
@@ -85,5 +94,5 @@ class GlobalPoolMLPHead(PoseHead):
         with full_precision(pooled.device):
             return self.mlp(pooled)
 
-    def decode(self, reduced: Tensor) -> dict[str, Tensor | None]:
+    def decode(self, reduced: Tensor) -> PoseOutput:
         return split_pose_vector(reduced)

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from cov2pose.models.heads.base import OUTPUT_DTYPE, PoseHead, full_precision
+from cov2pose.models.heads.base import OUTPUT_DTYPE, PoseHead, PoseOutput, full_precision, pool_size
 from cov2pose.pose import decode_pose, decode_pose_euler, valid_6d
 from cov2pose.spd import SPDNet, channel_covariance, spatial_covariance, token_covariance
 
@@ -58,7 +58,7 @@ class SPDPoseHead(PoseHead):
             raise ValueError("pool_to applies to CNN feature maps, not to ViT tokens")
         self.covariance = covariance
         self.input_kind = "tokens" if covariance == "token" else "map"
-        self.pool_to = tuple(pool_to) if pool_to is not None else None
+        self.pool_to = pool_size(pool_to)
         self.cov_normalize = cov_normalize
         if dims[0] > HEAVY_COVARIANCE:
             warnings.warn(
@@ -95,7 +95,7 @@ class SPDPoseHead(PoseHead):
         with full_precision(pooled.device):
             return self.spdnet(pooled.to(self.dtype))
 
-    def decode(self, reduced: Tensor) -> dict[str, Tensor | None]:
+    def decode(self, reduced: Tensor) -> PoseOutput:
         """(B, 4, 4) SPD -> R, normalised t, u, v (float32) by the Cholesky codec; "spd" is the input."""
         with full_precision(reduced.device):
             R, t, u, v = decode_pose(reduced)
@@ -122,7 +122,7 @@ class EulerSPDHead(SPDPoseHead):
     regulariser, which has nothing to act on).
     """
 
-    def decode(self, reduced: Tensor) -> dict[str, Tensor | None]:
+    def decode(self, reduced: Tensor) -> PoseOutput:
         with full_precision(reduced.device):
             R, t, _angles = decode_pose_euler(reduced)
         valid = torch.ones(R.shape[:-2], dtype=torch.bool, device=R.device)  # Euler angles never degenerate
