@@ -12,6 +12,7 @@ import argparse
 import importlib
 import re
 import sys
+from typing import Any
 
 from cov2pose.errors import UserError
 
@@ -41,7 +42,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 class CommandParser(argparse.ArgumentParser):
     """An argument parser that knows its subcommands' parsers (``commands``: name -> parser)."""
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.commands: dict[str, argparse.ArgumentParser] = {}
 

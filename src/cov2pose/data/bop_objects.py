@@ -156,7 +156,9 @@ def symmetry_rotations(info: Mapping) -> dict:
     return {"discrete": discrete, "axis": axis}
 
 
-def check_same_object(root: str | os.PathLike, obj_id: int, diameter: float | None, where: str) -> None:
+def check_same_object(
+    root: str | os.PathLike, obj_id: int, diameter: float | None, where: str | os.PathLike
+) -> None:
     """Raise ValueError (naming ``where``) unless ``root`` has object ``obj_id`` with this ``diameter`` (1%):
     a model trained on one object must not be scored on another that shares its id."""
     from cov2pose.data.bop_io import load_models_info

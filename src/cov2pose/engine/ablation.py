@@ -138,6 +138,7 @@ def run_one(cfg: Config, progress: bool) -> dict[str, Any]:
     failed = [r for r in results if r.status != "finished"]
     if failed:
         raise TrainingFailed(f"{run_dir}: {failed[0].message}")
+    assert cfg.data.root is not None  # study_configs sets it
     metrics = evaluate(
         run_dir, cfg.data.root, run_dir, split=cfg.data.test_split, num_vis=2, progress=progress
     )
@@ -204,6 +205,7 @@ def _with_symmetric_objects(cfg: Config) -> Config:
     from cov2pose.data.bop_io import load_models_info
     from cov2pose.engine.config import apply_overrides
 
+    assert cfg.data.root is not None  # study_configs sets it
     info = load_models_info(Path(cfg.data.root))
     symmetric = [obj for obj in cfg.data.objects if _is_symmetric(info.get(obj, {}))]
     if not symmetric:

@@ -54,7 +54,8 @@ def tensor_digest(tensors: Mapping[str, torch.Tensor], card_text: str | None = N
     for name in sorted(tensors):
         tensor = tensors[name].detach().to("cpu").contiguous()
         digest.update(json.dumps([name, str(tensor.dtype), list(tensor.shape)]).encode())
-        digest.update(tensor.reshape(-1).view(torch.uint8).numpy())
+        # an ndarray is a buffer; numpy's stubs declare its __buffer__ for Python >= 3.12 only
+        digest.update(tensor.reshape(-1).view(torch.uint8).numpy())  # type: ignore[arg-type]
     if card_text is not None:
         digest.update(card_text.encode())
     return digest.hexdigest()
@@ -251,11 +252,11 @@ def load_state_dict(path: str | Path) -> tuple[dict[str, torch.Tensor], ModelCar
         verify_digest(path, stored, _card_version(raw), compute)
         return state, card
     ckpt = load_lightning_checkpoint(path)
-    state = ckpt.get("state_dict")
-    if not isinstance(state, Mapping):
+    lightning_state = ckpt.get("state_dict")
+    if not isinstance(lightning_state, Mapping):
         raise ValueError(f"{path}: Lightning checkpoint without a state_dict")
     prefix = "model."
-    return {k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)}, card
+    return {k[len(prefix) :]: v for k, v in lightning_state.items() if k.startswith(prefix)}, card
 
 
 def load_pose_model(path: str | Path, map_location: str | torch.device = "cpu"):

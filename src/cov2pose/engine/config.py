@@ -368,9 +368,10 @@ MAX_YAML_VALUES = 10_000
 class _BoundedLoader(yaml.SafeLoader):
     """PyYAML's safe loader that refuses a document whose aliases expand to over MAX_YAML_VALUES values."""
 
-    def compose_document(self) -> yaml.Node:
+    def compose_document(self) -> yaml.Node | None:
         node = super().compose_document()
-        _expanded_size(node, {}, set())
+        if node is not None:
+            _expanded_size(node, {}, set())
         return node
 
 

@@ -216,7 +216,7 @@ class PoseDataModule(pl.LightningDataModule):
         self.info = first_sample_info(self.train_base)
         if data.kind == "bop":
             check_intrinsics(self.info["K"], f"{self.info['image_path']} (scene_camera.json of {data.root})")
-        self._cached: dict[str, Dataset] = {}
+        self._cached: dict[str, Subset] = {}
 
     def _split_indices(self) -> tuple[list[int], list[int]]:
         """The seeded 90/10 train/validation split (train capped at ``data.max_train_images``)."""
@@ -239,7 +239,8 @@ class PoseDataModule(pl.LightningDataModule):
         if self.data.kind == "bop":
             from cov2pose.data.bop import split_image_paths
 
-            return [str(p) for p in split_image_paths(self.data.root, self.data.train_splits)]
+            # data.root is checked before (train's check_inputs); the infer branch's one check will narrow it
+            return [str(p) for p in split_image_paths(self.data.root, self.data.train_splits)]  # type: ignore[arg-type]
         return self.eval_base.image_paths()
 
     def _cached_features(self) -> tuple[torch.Tensor, dict[str, int]]:
@@ -277,6 +278,7 @@ class PoseDataModule(pl.LightningDataModule):
     def _loader(self, part: str, shuffle: bool) -> DataLoader:
         from cov2pose.data.transforms import collate_samples
 
+        dataset: Subset | EpochKeyedSubset
         if self._cached:
             dataset, collate = self._cached[part], _collate_cached
         elif part == "train":
@@ -306,7 +308,8 @@ class PoseDataModule(pl.LightningDataModule):
     def _epoch_in_progress(self) -> int:
         """The epoch Lightning gives ``set_epoch`` (its processed count: a run resumed from the end of epoch
         e-1 reads e here, where ``current_epoch`` still reads e-1)."""
-        return self.trainer.fit_loop.epoch_progress.current.processed
+        # only called with a trainer; Lightning types its _ProcessedTracker as a _ReadyCompletedTracker
+        return self.trainer.fit_loop.epoch_progress.current.processed  # type: ignore[union-attr]
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", shuffle=True)

@@ -267,6 +267,7 @@ def _predict_split(model, normalizer, target: CheckpointOnData, options: Evaluat
     loader = DataLoader(dataset, batch_size=options.batch_size, shuffle=False, collate_fn=collate_samples)
     count = min(options.num_vis, len(dataset))
     picture_at = set(np.linspace(0, len(dataset) - 1, num=count).round().astype(int).tolist())
+    out: dict[str, list[Any]]
     found, out = Predictions(), {"R_pred": [], "t_pred": [], "R_gt": [], "t_gt": [], "valid": []}
     desc = f"evaluate obj {target.obj_id}"
     for batch in tqdm(loader, desc=desc, unit="batch", disable=not options.progress, leave=False):
@@ -311,7 +312,8 @@ def _bop_scores(
 
     card = target.card
     points = np.asarray(load_model_points(data_root, target.obj_id), dtype=np.float64)
-    diameter, symmetric = float(card.diameter), card.symmetric
+    # card.diameter is None for a BOP card without a diameter (float(None) raises): to narrow here
+    diameter, symmetric = float(card.diameter), card.symmetric  # type: ignore[arg-type]
     poses = (found.R_pred, found.t_pred, found.R_gt, found.t_gt)
     add_err, adi_err = add_batch(*poses, points), adi_batch(*poses, points)
     paper = object_scores(add_err, adi_err, diameter, symmetric)
@@ -378,7 +380,9 @@ def _add_dataset_ar(metrics: dict[str, Any], results: dict) -> None:
         metrics["vsd_unavailable"] = "; ".join(reasons)
 
 
-def _rotation_error_deg(R_pred: np.ndarray, R_gt: np.ndarray, symmetries: dict | None) -> np.ndarray:
+def _rotation_error_deg(
+    R_pred: np.ndarray | torch.Tensor, R_gt: np.ndarray | torch.Tensor, symmetries: dict | None
+) -> np.ndarray:
     """Angle of R_pred^T R_gt in degrees; for an object with declared symmetries (the checkpoint's
     ``card.symmetries``) the least angle over them, since the plain angle of a symmetric object's
     pose measures an ambiguity, not an error. Without symmetries it is the plain geodesic angle."""

@@ -86,8 +86,8 @@ def verdict(result: dict[str, Any]) -> str:
     others = [result[f"{name}_spearman"] for name in DISTANCES[1:]]
     if not np.isfinite(ours) or not all(ours > other for other in others):
         return "does not hold: a flattened-feature distance correlates at least as well"
-    intervals = [result.get(f"{name}_spearman_ci") for name in DISTANCES]
-    if all(intervals) and all(intervals[0][0] > ci[1] for ci in intervals[1:]):
+    intervals = [ci for name in DISTANCES if (ci := result.get(f"{name}_spearman_ci"))]
+    if len(intervals) == len(DISTANCES) and all(intervals[0][0] > ci[1] for ci in intervals[1:]):
         return "holds: the covariance distance correlates best, its bootstrap interval above the others'"
     return "holds weakly: the covariance distance correlates best, but the bootstrap intervals overlap"
 

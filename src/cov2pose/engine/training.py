@@ -86,7 +86,9 @@ class SafeExport(Checkpoint):
         self.checkpoints = checkpoints
         self.exported_best: float | None = None
 
-    def on_train_epoch_end(self, trainer: pl.Trainer, module: PoseLitModule) -> None:
+    def on_train_epoch_end(self, trainer: pl.Trainer, module: pl.LightningModule) -> None:
+        if not isinstance(module, PoseLitModule):
+            raise TypeError(f"{type(self).__name__}: trains a PoseLitModule, got {type(module).__name__}")
         self.export(trainer, module)
         trainer.save_checkpoint(self.run_dir / "checkpoints" / LAST_CKPT)  # every rank: it synchronises
 
@@ -133,7 +135,7 @@ class FaultHandler(pl.Callback):
         if getattr(trainer, "received_sigterm", False) and trainer.world_size == 1:
             raise SIGTERMException()
 
-    def on_exception(self, trainer: pl.Trainer, module: PoseLitModule, exception: BaseException) -> None:
+    def on_exception(self, trainer: pl.Trainer, module: pl.LightningModule, exception: BaseException) -> None:
         if not isinstance(exception, (KeyboardInterrupt, SIGTERMException)):
             return  # a diverged run keeps its last good checkpoint untouched
         path = self.ckpt_dir / INTERRUPTED_NAME
@@ -223,14 +225,14 @@ def resume_checkpoint(cfg: Config, run_dir: Path, obj_id: int) -> Path | None:
     ``auto``: the end of the last whole epoch (``checkpoints/last.ckpt``); a run stopped before its first
     epoch ended has none and starts again from the beginning.
     """
-    resume = cfg.trainer.resume
-    if resume == "auto":
+    resume: Path | None = None
+    if cfg.trainer.resume == "auto":
         path = run_dir / "checkpoints" / LAST_CKPT
         resume = path if path.is_file() else None
         if resume is None and not any((run_dir / n).exists() for n in (BEST_NAME, LAST_NAME)):
             return None  # stopped before its first epoch ended: a new run in the same folder
-    elif resume is not None:
-        resume = Path(resume)
+    elif cfg.trainer.resume is not None:
+        resume = Path(cfg.trainer.resume)
         if not resume.is_file():
             raise FileNotFoundError(f"trainer.resume={resume}: no such checkpoint file")
     if resume is None and any((run_dir / n).exists() for n in (BEST_NAME, LAST_NAME, "checkpoints")):
@@ -298,6 +300,7 @@ def build_module(cfg: Config, obj_id: int, model, datamodule, split) -> PoseLitM
     if cfg.data.kind == "bop":
         from cov2pose.data.bop import object_model_info
 
+        assert cfg.data.root is not None  # check_inputs refused a null data.root
         info = object_model_info(cfg.data.root, obj_id, cfg.data.name)
     points = info.pop("points", None)
     if points is not None:
@@ -307,7 +310,7 @@ def build_module(cfg: Config, obj_id: int, model, datamodule, split) -> PoseLitM
         obj_id=int(obj_id),
         model_config=model.config.to_dict(),
         normalizer=datamodule.normalizer.to_dict(),
-        input_size=tuple(cfg.model.input_size),
+        input_size=cfg.model.input_size,
         training_config=cfg.to_dict(),
         model_info=info,
         symmetries=symmetries,
@@ -545,6 +548,8 @@ def _plot_curves(trainer: pl.Trainer, run_dir: Path) -> None:
     from cov2pose.viz import plot_training_curves
 
     for logger in trainer.loggers:
+        if logger.log_dir is None:  # a logger that writes no files
+            continue
         metrics = Path(logger.log_dir) / "metrics.csv"
         if metrics.is_file():
             try:

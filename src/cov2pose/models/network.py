@@ -22,6 +22,7 @@ from torch import Tensor, nn
 from cov2pose.models.backbones import Backbone, create_backbone
 from cov2pose.models.config import ModelConfig
 from cov2pose.models.heads import PoseHead, PoseOutput, build_head
+from cov2pose.spd import ReEig
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -56,7 +57,7 @@ class Cov2Pose(nn.Module):
         return self.backbone(images)
 
     @property
-    def reeig_layers(self) -> list[nn.Module]:
+    def reeig_layers(self) -> list[ReEig]:
         """The head's ReEig modules; ``last_lifted_fraction`` of each says how much it lifted in the last
         forward pass (all zeros: the ReEig layers did nothing and the SPD head acted as one linear map)."""
         return self.head.reeig_layers

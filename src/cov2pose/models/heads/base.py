@@ -25,6 +25,7 @@ from torch import Tensor, nn
 
 from cov2pose._typed_config import check_ints
 from cov2pose.pose import rotation_from_6d, valid_6d
+from cov2pose.spd import ReEig
 
 OUTPUT_DTYPE = torch.float32
 
@@ -128,7 +129,7 @@ class PoseHead(nn.Module):
         return self.decode(self.reduce(self.pool(features)))
 
     @property
-    def reeig_layers(self) -> list[nn.Module]:
+    def reeig_layers(self) -> list[ReEig]:
         """The ReEig modules of the head (empty for the Euclidean heads); each records the fraction of
         eigenvalues it lifted to eps in the last forward pass (``last_lifted_fraction``)."""
         return []

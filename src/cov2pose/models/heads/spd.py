@@ -16,7 +16,7 @@ from torch import Tensor
 
 from cov2pose.models.heads.base import OUTPUT_DTYPE, PoseHead, PoseOutput, full_precision, pool_size
 from cov2pose.pose import decode_pose, decode_pose_euler, valid_6d
-from cov2pose.spd import SPDNet, channel_covariance, spatial_covariance, token_covariance
+from cov2pose.spd import ReEig, SPDNet, channel_covariance, spatial_covariance, token_covariance
 
 COVARIANCES = {"spatial": spatial_covariance, "channel": channel_covariance, "token": token_covariance}
 # Above this size the first BiMap and ReEig get expensive (2304 x 2304 for B6 channels: ~0.2 s per batch of 8
@@ -73,8 +73,8 @@ class SPDPoseHead(PoseHead):
         return self.spdnet.dims
 
     @property
-    def reeig_layers(self) -> list:
-        return list(self.spdnet.reeig_layers)
+    def reeig_layers(self) -> list[ReEig]:
+        return [reeig for _, reeig in self.spdnet.blocks() if reeig is not None]
 
     def pool(self, features: Tensor) -> Tensor:
         """(B, C, h, w) or (B, T, D) -> (B, N, N) covariance in the head's dtype."""
