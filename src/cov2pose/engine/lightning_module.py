@@ -228,13 +228,13 @@ class PoseLitModule(pl.LightningModule):
                 "optimizer": optimizer,
                 "lr_scheduler": {"scheduler": scheduler, "interval": "step", "name": "lr"},
             }
-        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        plateau = torch.optim.lr_scheduler.ReduceLROnPlateau(
             optimizer, mode="min", factor=self.optim.plateau_factor, patience=self.optim.plateau_patience
         )
         return {
             "optimizer": optimizer,
             "lr_scheduler": {
-                "scheduler": scheduler,
+                "scheduler": plateau,
                 "monitor": "val/loss",
                 "interval": "epoch",
                 "name": "lr",

@@ -142,9 +142,9 @@ def create_context():
     import torchvision  # noqa: F401
 
     try:
-        return moderngl.create_context(
-            standalone=True, backend="egl", libgl="libGL.so.1", libegl="libEGL.so.1"
-        )
+        # moderngl's stub types each **settings value as a dict; they are strings
+        settings = {"backend": "egl", "libgl": "libGL.so.1", "libegl": "libEGL.so.1"}
+        return moderngl.create_context(standalone=True, **settings)  # type: ignore[arg-type]
     except Exception as exc:  # the message of a missing EGL library is cryptic on its own
         raise RuntimeError(
             "could not create a headless OpenGL context (moderngl, EGL backend); "
