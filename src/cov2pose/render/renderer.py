@@ -106,7 +106,7 @@ class Light:
     direction: Sequence[float] = (0.0, -0.5, -1.0)
     ambient: float = 0.4
     diffuse: float = 0.7
-    color: Sequence[float] = (1.0, 1.0, 1.0)
+    color: Sequence[float] | np.ndarray = (1.0, 1.0, 1.0)
 
 
 @dataclass
@@ -119,7 +119,7 @@ class Instance:
     key: str
     R: np.ndarray
     t: np.ndarray
-    tint: Sequence[float] = (1.0, 1.0, 1.0)
+    tint: Sequence[float] | np.ndarray = (1.0, 1.0, 1.0)
 
 
 @dataclass
@@ -142,9 +142,9 @@ def create_context():
     import torchvision  # noqa: F401
 
     try:
-        return moderngl.create_context(
-            standalone=True, backend="egl", libgl="libGL.so.1", libegl="libEGL.so.1"
-        )
+        # moderngl's stub types each **settings value as a dict; they are strings
+        settings = {"backend": "egl", "libgl": "libGL.so.1", "libegl": "libEGL.so.1"}
+        return moderngl.create_context(standalone=True, **settings)  # type: ignore[arg-type]
     except Exception as exc:  # the message of a missing EGL library is cryptic on its own
         raise RuntimeError(
             "could not create a headless OpenGL context (moderngl, EGL backend); "

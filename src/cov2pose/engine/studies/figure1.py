@@ -94,8 +94,10 @@ def verdict(result: dict[str, Any]) -> str:
     others = [result[f"{name}_spearman"] for name in DISTANCES[1:]]
     if not np.isfinite(ours) or not all(ours > other for other in others):
         return "does not hold: a flattened-feature distance correlates at least as well"
-    intervals = [result.get(f"{DISTANCES[0]}_minus_{name}_spearman_ci") for name in DISTANCES[1:]]
-    if all(intervals) and all(ci[0] > 0 for ci in intervals):
+    intervals = [
+        ci for name in DISTANCES[1:] if (ci := result.get(f"{DISTANCES[0]}_minus_{name}_spearman_ci"))
+    ]
+    if len(intervals) == len(DISTANCES) - 1 and all(ci[0] > 0 for ci in intervals):
         return "holds: the covariance distance correlates best, beyond the paired bootstrap intervals"
     return "holds weakly: the covariance distance correlates best, within a paired bootstrap interval"
 

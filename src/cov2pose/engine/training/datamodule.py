@@ -26,22 +26,24 @@ from cov2pose.engine.config import DataConfig
 from cov2pose.pose import TranslationNormalizer
 
 
-def check_data_root(root: str | Path | None, option: str = "data.root") -> None:
-    """A one-line error unless the dataset folder ``root`` (given as ``option``) is set and a directory."""
+def check_data_root(root: str | Path | None, option: str = "data.root") -> Path:
+    """``root`` as a Path; a one-line error unless the dataset folder ``root`` (given as ``option``) is set
+    and a directory."""
     if root is None:
         raise ValueError(f"{option} is not set: pass {option}=/path/to/dataset on the command line")
     if not Path(root).is_dir():
         raise FileNotFoundError(f"{option}={root}: no such directory")
+    return Path(root)
 
 
 def build_dataset(data: DataConfig, splits: str | Sequence[str], obj_id: int, transform=None, test=False):
     """The dataset of one object for ``splits`` as ``data.kind`` reads it (``test``: every instance)."""
-    check_data_root(data.root)
+    root = check_data_root(data.root)
     if data.kind == "bop":
         from cov2pose.data.bop import BOPObjectDataset
 
         return BOPObjectDataset(
-            data.root,
+            root,
             splits,
             obj_id,
             min_visib_fract=0.0 if test else data.min_visib_fract,
@@ -52,11 +54,11 @@ def build_dataset(data: DataConfig, splits: str | Sequence[str], obj_id: int, tr
     if data.kind == "cambridge":
         from cov2pose.data.cambridge import CambridgeLandmarksDataset
 
-        scene_root = Path(data.root) / data.scene if data.scene else Path(data.root)
+        scene_root = root / data.scene if data.scene else root
         return CambridgeLandmarksDataset(scene_root, split=split, transform=transform)
     from cov2pose.data.speedplus import SpeedPlusDataset
 
-    return SpeedPlusDataset(data.root, split=split, transform=transform)
+    return SpeedPlusDataset(root, split=split, transform=transform)
 
 
 def make_transform(backbone, input_size, train: bool, seed: int | None = None):
@@ -222,7 +224,7 @@ class PoseDataModule(pl.LightningDataModule):
         self.info = first_sample_info(self.train_base)
         if data.kind == "bop":
             check_intrinsics(self.info["K"], f"{self.info['image_path']} (scene_camera.json of {data.root})")
-        self._cached: dict[str, Dataset] = {}
+        self._cached: dict[str, Subset] = {}
 
     def _split_indices(self) -> tuple[list[int], list[int]]:
         """The seeded 90/10 train/validation split (train capped at ``data.max_train_images``)."""
@@ -245,7 +247,8 @@ class PoseDataModule(pl.LightningDataModule):
         if self.data.kind == "bop":
             from cov2pose.data.bop import split_image_paths
 
-            return [str(p) for p in split_image_paths(self.data.root, self.data.train_splits)]
+            # data.root is checked before (train's check_inputs); the infer branch's one check will narrow it
+            return [str(p) for p in split_image_paths(self.data.root, self.data.train_splits)]  # type: ignore[arg-type]
         return self.eval_base.image_paths()
 
     def _cached_features(self) -> tuple[torch.Tensor, dict[str, int]]:
@@ -283,6 +286,7 @@ class PoseDataModule(pl.LightningDataModule):
     def _loader(self, part: str, shuffle: bool) -> DataLoader:
         from cov2pose.data.transforms import collate_samples
 
+        dataset: Subset | EpochKeyedSubset
         if self._cached:
             dataset, collate = self._cached[part], _collate_cached
         elif part == "train":
@@ -312,7 +316,8 @@ class PoseDataModule(pl.LightningDataModule):
     def _epoch_in_progress(self) -> int:
         """The epoch Lightning gives ``set_epoch`` (its processed count: a run resumed from the end of epoch
         e-1 reads e here, where ``current_epoch`` still reads e-1)."""
-        return self.trainer.fit_loop.epoch_progress.current.processed
+        # only called with a trainer; Lightning types its _ProcessedTracker as a _ReadyCompletedTracker
+        return self.trainer.fit_loop.epoch_progress.current.processed  # type: ignore[union-attr]
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", shuffle=True)

@@ -14,9 +14,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from cov2pose.models.heads.base import OUTPUT_DTYPE, PoseHead, full_precision
+from cov2pose.models.heads.base import OUTPUT_DTYPE, PoseHead, PoseOutput, full_precision, pool_size
 from cov2pose.pose import decode_pose, decode_pose_euler, valid_6d
-from cov2pose.spd import SPDNet, channel_covariance, spatial_covariance, token_covariance
+from cov2pose.spd import ReEig, SPDNet, channel_covariance, spatial_covariance, token_covariance
 
 COVARIANCES = {"spatial": spatial_covariance, "channel": channel_covariance, "token": token_covariance}
 # Above this size the first BiMap and ReEig get expensive (2304 x 2304 for B6 channels: ~0.2 s per batch of 8
@@ -58,7 +58,7 @@ class SPDPoseHead(PoseHead):
             raise ValueError("pool_to applies to CNN feature maps, not to ViT tokens")
         self.covariance = covariance
         self.input_kind = "tokens" if covariance == "token" else "map"
-        self.pool_to = tuple(pool_to) if pool_to is not None else None
+        self.pool_to = pool_size(pool_to)
         self.cov_normalize = cov_normalize
         if dims[0] > HEAVY_COVARIANCE:
             warnings.warn(
@@ -73,8 +73,8 @@ class SPDPoseHead(PoseHead):
         return self.spdnet.dims
 
     @property
-    def reeig_layers(self) -> list:
-        return list(self.spdnet.reeig_layers)
+    def reeig_layers(self) -> list[ReEig]:
+        return [reeig for _, reeig in self.spdnet.blocks() if reeig is not None]
 
     def pool(self, features: Tensor) -> Tensor:
         """(B, C, h, w) or (B, T, D) -> (B, N, N) covariance in the head's dtype."""
@@ -95,7 +95,7 @@ class SPDPoseHead(PoseHead):
         with full_precision(pooled.device):
             return self.spdnet(pooled.to(self.dtype))
 
-    def decode(self, reduced: Tensor) -> dict[str, Tensor | None]:
+    def decode(self, reduced: Tensor) -> PoseOutput:
         """(B, 4, 4) SPD -> R, normalised t, u, v (float32) by the Cholesky codec; "spd" is the input."""
         with full_precision(reduced.device):
             R, t, u, v = decode_pose(reduced)
@@ -122,7 +122,7 @@ class EulerSPDHead(SPDPoseHead):
     regulariser, which has nothing to act on).
     """
 
-    def decode(self, reduced: Tensor) -> dict[str, Tensor | None]:
+    def decode(self, reduced: Tensor) -> PoseOutput:
         with full_precision(reduced.device):
             R, t, _angles = decode_pose_euler(reduced)
         valid = torch.ones(R.shape[:-2], dtype=torch.bool, device=R.device)  # Euler angles never degenerate
