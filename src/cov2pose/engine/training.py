@@ -87,7 +87,8 @@ class SafeExport(Checkpoint):
 
     def on_train_epoch_end(self, trainer: pl.Trainer, module: PoseLitModule) -> None:
         self.export(trainer, module)
-        trainer.save_checkpoint(self.run_dir / "checkpoints" / LAST_CKPT)  # every rank: it synchronises
+        # every rank (it synchronises); the whole state, stated so that Lightning logs no default
+        trainer.save_checkpoint(self.run_dir / "checkpoints" / LAST_CKPT, weights_only=False)
 
     def export(self, trainer: pl.Trainer, module: PoseLitModule) -> None:
         """The safetensors exports of this epoch (rank zero, a finite validation loss only)."""
@@ -136,7 +137,7 @@ class FaultHandler(pl.Callback):
         if not isinstance(exception, (KeyboardInterrupt, SIGTERMException)):
             return  # a diverged run keeps its last good checkpoint untouched
         path = self.ckpt_dir / INTERRUPTED_NAME
-        trainer.save_checkpoint(path)
+        trainer.save_checkpoint(path, weights_only=False)
         self.saved = path
 
 
