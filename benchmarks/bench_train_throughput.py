@@ -27,6 +27,7 @@ def _timed(fn, steps: int) -> float:
 
 
 def _module(cfg, split=None):
+    from cov2pose.engine.config import apply_overrides
     from cov2pose.engine.training.lightning_module import PoseLitModule
     from cov2pose.models import build_model
     from cov2pose.pose import TranslationNormalizer
@@ -37,6 +38,8 @@ def _module(cfg, split=None):
 
         split = BackboneSplit(model.backbone, cfg.model.trainable_stages)
         split.freeze_prefix()
+    # the cosine schedule needs a Trainer's step count; the schedule does not change a step's cost
+    cfg = apply_overrides(cfg, ["optim.schedule=plateau"])
     normalizer = TranslationNormalizer(t_min=[-100.0, -100.0, 300.0], t_range=[200.0, 200.0, 400.0])
     module = PoseLitModule(model, cfg.optim, normalizer, split=split, loss_weight=cfg.loss.weight)
     optimizer = module.configure_optimizers()["optimizer"]

@@ -112,3 +112,29 @@ def test_the_objects_of_one_run_share_one_cache(tmp_path, tiny_cfg, small_synth)
     assert [r.status for r in results] == ["finished", "finished"]
     files = list((tmp_path / "run" / "feature_cache").glob("features_*.safetensors"))
     assert len(files) == 1
+
+
+def test_the_prefix_runs_at_data_cache_batch_size_with_the_same_rows(
+    tmp_path, tiny_cfg, small_synth, monkeypatch
+):
+    """data.cache_batch_size sets the extraction batch (not the training batch); the rows do not depend
+    on it (the frozen prefix is in eval mode: each image's features are its own)."""
+    import cov2pose.models.features as features_module
+    from cov2pose.engine.config import apply_overrides
+    from cov2pose.engine.training.run import train
+
+    real, batches, outputs = features_module.extract_features, [], []
+
+    def recording(extractor, dataset, batch_size=16, **kwargs):
+        batches.append(batch_size)
+        outputs.append(real(extractor, dataset, batch_size, **kwargs))
+        outputs.append(real(extractor, dataset, 1, **kwargs))
+        return outputs[-2]
+
+    monkeypatch.setattr(features_module, "extract_features", recording)
+    root = small_synth("one", ["duck"])
+    base = tiny_cfg("trainer.max_epochs=1", "model.trainable_stages=1", "data.cache_features=true")
+    cfg = apply_overrides(base, [f"data.root={root}", "data.cache_batch_size=3", "trainer.batch_size=4"])
+    train(cfg)
+    assert batches == [3]
+    torch.testing.assert_close(outputs[0], outputs[1], rtol=1e-3, atol=1e-4)  # far below float16 storage

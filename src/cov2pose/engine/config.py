@@ -98,6 +98,10 @@ class DataConfig(Section):
     """Frozen backbone (prefix) only: run it once per image, train on features."""
     cache_dir: Name | None = None
     """Where cached features go; null: trainer.out_dir/feature_cache."""
+    cache_batch_size: PositiveInt = 2
+    """Images per forward pass of the frozen prefix when caching: its early, high-resolution activations
+    stay in the CPU's caches at a small batch (2-core sandbox, Lite0 at 256 x 192: 2.3-3x the images/s of a
+    batch of 32; benchmarks/bench_feature_cache.py)."""
     num_workers: Annotated[int, Field(ge=0)] = 0
     eval_points: PositiveInt = 2000
     """Model points used for ADD(-S) during validation (evaluation uses all)."""
