@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -58,39 +60,48 @@ def reeig_default(x):
 REEIG_VARIANTS = {"shortcut": reeig_default, "eig path": reeig_eig_path}
 
 
-@pytest.mark.parametrize("case", list(REEIG_CASES))
-@pytest.mark.parametrize("variant", list(REEIG_VARIANTS))
-def test_reeig_gradient_matches_finite_differences(case, variant):
-    analytic, numeric = directional_check(REEIG_VARIANTS[variant], REEIG_CASES[case], step=1e-8)
+@dataclass(frozen=True)
+class GradientCase:
+    """A function, a point and the finite-difference step and tolerances its derivatives are checked with."""
+
+    fn: Callable[[torch.Tensor], torch.Tensor]
+    x: torch.Tensor
+    step: float
+    fd_tol: float
+    gradcheck_atol: float
+
+
+# exp of eigenvalues near 6 amplifies rounding: a larger step for expeig (its third derivative is mild)
+GRADIENT_CASES = {
+    **{
+        f"reeig {variant}, {case}": GradientCase(fn, x, 1e-8, 1e-7, 1e-6)
+        for variant, fn in REEIG_VARIANTS.items()
+        for case, x in REEIG_CASES.items()
+    },
+    **{
+        f"{name}, {case}": GradientCase(fn, x, 1e-5 if name == "expeig" else 1e-7, 1e-6, 1e-5)
+        for name, fn in SPD_FUNCTIONS.items()
+        for case, x in SPD_CASES.items()
+    },
+}
+
+
+@pytest.mark.parametrize("name", list(GRADIENT_CASES))
+def test_gradient_matches_finite_differences(name):
+    case = GRADIENT_CASES[name]
+    analytic, numeric = directional_check(case.fn, case.x, step=case.step)
     assert np.isfinite(analytic)
-    assert abs(analytic - numeric) <= 1e-7 + 1e-6 * abs(numeric)
+    assert abs(analytic - numeric) <= case.fd_tol + 1e-6 * abs(numeric)
 
 
-@pytest.mark.parametrize("case", list(REEIG_CASES))
-@pytest.mark.parametrize("variant", list(REEIG_VARIANTS))
-def test_reeig_gradcheck(case, variant):
-    fn = REEIG_VARIANTS[variant]
-    x = REEIG_CASES[case].clone().requires_grad_(True)
-    assert torch.autograd.gradcheck(lambda a: fn(sym(a)), (x,), eps=1e-8, atol=1e-6, rtol=1e-5)
-
-
-@pytest.mark.parametrize("name", list(SPD_FUNCTIONS))
-@pytest.mark.parametrize("case", list(SPD_CASES))
-def test_spd_functions_gradient_matches_finite_differences(name, case):
-    # exp of eigenvalues near 6 amplifies rounding: a larger step (its third derivative is mild).
-    step = 1e-5 if name == "expeig" else 1e-7
-    analytic, numeric = directional_check(SPD_FUNCTIONS[name], SPD_CASES[case], step=step)
-    assert np.isfinite(analytic)
-    assert abs(analytic - numeric) <= 1e-6 + 1e-6 * abs(numeric)
-
-
-@pytest.mark.parametrize("name", list(SPD_FUNCTIONS))
-@pytest.mark.parametrize("case", list(SPD_CASES))
-def test_spd_functions_gradcheck(name, case):
-    fn = SPD_FUNCTIONS[name]
-    x = SPD_CASES[case].clone().requires_grad_(True)
-    step = 1e-5 if name == "expeig" else 1e-7
-    assert torch.autograd.gradcheck(lambda a: fn(sym(a)), (x,), eps=step, atol=1e-5, rtol=1e-5)
+@pytest.mark.parametrize("name", list(GRADIENT_CASES))
+def test_gradcheck(name):
+    case = GRADIENT_CASES[name]
+    x = case.x.clone().requires_grad_(True)
+    fn = case.fn
+    assert torch.autograd.gradcheck(
+        lambda a: fn(sym(a)), (x,), eps=case.step, atol=case.gradcheck_atol, rtol=1e-5
+    )
 
 
 def test_expeig_gradcheck_on_indefinite_input():

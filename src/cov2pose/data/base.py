@@ -282,3 +282,11 @@ def pose_sample(
     }
     sample.update(extra)
     return sample
+
+
+def whole_image_sample(
+    image_path: Path, R: np.ndarray, t: np.ndarray, K: np.ndarray, scene_id: int, obj_id: int, **extra
+) -> dict:
+    """The sample of a whole image numbered in its file name, without a mask (the camera-pose datasets)."""
+    im_id = number_in_name(image_path)
+    return pose_sample(read_rgb(image_path), R, t, K, None, scene_id, im_id, obj_id, image_path, **extra)

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from cov2pose.data.base import PoseSampleDataset, number_in_name, pose_sample, read_rgb
+from cov2pose.data.base import PoseSampleDataset, whole_image_sample
 from cov2pose.data.checks import intrinsics_problem
 
 HEADER_LINES = 3
@@ -105,23 +105,11 @@ class CambridgeLandmarksDataset(PoseSampleDataset):
         self._keep_listed(records, f"dataset_{split}.txt", self.root, split)
 
     def _load(self, record: CameraRecord) -> dict:
-        image = read_rgb(record.image_path)
         R = Rotation.from_quat(record.quaternion, scalar_first=True).as_matrix()
         seq = record.image_path.parent.name
         scene_id = int(seq[3:]) if seq.startswith("seq") and seq[3:].isdigit() else 0
-        return pose_sample(
-            image,
-            R,
-            -R @ record.position,
-            self.K,
-            None,
-            scene_id=scene_id,
-            im_id=number_in_name(record.image_path),
-            obj_id=0,
-            image_path=record.image_path,
-            q=record.quaternion.astype(np.float32),
-            position=record.position.astype(np.float32),
-        )
+        extra = {"q": record.quaternion.astype(np.float32), "position": record.position.astype(np.float32)}
+        return whole_image_sample(record.image_path, R, -R @ record.position, self.K, scene_id, 0, **extra)
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """World-to-camera rotations (M, 3, 3) and translations t = -R c (M, 3), without reading images."""

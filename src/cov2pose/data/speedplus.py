@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from cov2pose.data.base import PoseSampleDataset, number_in_name, pose_sample, read_rgb
+from cov2pose.data.base import PoseSampleDataset, whole_image_sample
 from cov2pose.data.bop_io import load_json
 from cov2pose.data.checks import intrinsics_problem, translation_problem
 
@@ -118,20 +118,9 @@ class SpeedPlusDataset(PoseSampleDataset):
         self._keep_listed(records, f"{domain}/{label_file}", self.root, split)
 
     def _load(self, record: SpeedRecord) -> dict:
-        image = read_rgb(record.image_path)
-        return pose_sample(
-            image,
-            Rotation.from_quat(record.q, scalar_first=True).as_matrix(),
-            record.r,
-            self.K,
-            None,
-            scene_id=0,
-            im_id=number_in_name(record.image_path),
-            obj_id=1,
-            image_path=record.image_path,
-            q=record.q.astype(np.float32),
-            dist_coeffs=self.dist_coeffs.astype(np.float32),
-        )
+        R = Rotation.from_quat(record.q, scalar_first=True).as_matrix()
+        extra = {"q": record.q.astype(np.float32), "dist_coeffs": self.dist_coeffs.astype(np.float32)}
+        return whole_image_sample(record.image_path, R, record.r, self.K, 0, 1, **extra)
 
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Object-to-camera rotations (M, 3, 3) and translations (M, 3) in m, without reading images."""

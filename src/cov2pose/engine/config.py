@@ -36,14 +36,18 @@ from cov2pose._typed_config import (
 )
 from cov2pose.data.synthetic.spec import SynthSettings, SynthSpec
 from cov2pose.models.config import ModelConfig
+from cov2pose.models.heads import OWN_LOSSES
+from cov2pose.pose import LOSSES
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DatasetKind = Literal["bop", "cambridge", "speedplus"]
 Schedule = Literal["plateau", "cosine"]
-LossKind = Literal["pose", "symmetric", "points"]
-DATASET_KINDS, SCHEDULES, LOSS_KINDS = get_args(DatasetKind), get_args(Schedule), get_args(LossKind)
-# heads whose loss is their own (ablation C trains on the log-tangent space; the Euler variant has no 6D)
-OWN_LOSS_HEADS = ("log_tangent", "euler_spd")
+# loss.kind names a registered loss that is not a head's own (ablation C's log-tangent loss and the Euler
+# head's loss come with their heads: models.heads.OWN_LOSSES)
+LOSS_KINDS = tuple(kind for kind in LOSSES if kind not in OWN_LOSSES.values())
+LossKind = Literal[LOSS_KINDS]  # type: ignore[valid-type]
+DATASET_KINDS, SCHEDULES = get_args(DatasetKind), get_args(Schedule)
+OWN_LOSS_HEADS = tuple(OWN_LOSSES)
 PositiveInt = Annotated[int, Field(ge=1)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 OpenFraction = Annotated[float, Field(gt=0.0, lt=1.0)]

@@ -82,24 +82,33 @@ def pose_loss(
 
 
 def point_pose_loss(
-    R: torch.Tensor,
-    t: torch.Tensor,
-    u: torch.Tensor,
-    v: torch.Tensor,
-    R_gt: torch.Tensor,
-    t_gt: torch.Tensor,
+    prediction: Mapping[str, torch.Tensor | None],
+    target: Mapping[str, torch.Tensor],
     points: torch.Tensor,
     symmetric: bool,
     scale: float,
     weight: float = 1e-3,
 ) -> dict[str, torch.Tensor]:
     """The symmetry pilot's point loss: ADD (or ADD-S, nearest points, if ``symmetric``) / ``scale`` +
-    weight * the 6D regulariser, batch means. t, t_gt and points in one unit (mm); ``scale`` (the object's
-    diameter) makes the loss unitless, comparable with eq. 10's. Returns "loss", "points", "regularizer".
+    weight * the 6D regulariser, batch means.
+
+    ``prediction``: "R" (..., 3, 3), "t" (..., 3), the raw 6D "u", "v" (..., 3); ``target``: "R", "t";
+    both translations and ``points`` (P, 3) in one unit (mm); ``scale`` (the object's diameter) makes the
+    loss unitless, comparable with eq. 10's. Returns "loss", "points", "regularizer".
     """
-    distance = add_distances(R, t, R_gt, t_gt, points, symmetric).mean() / scale
+    R, t, u, v = (_present(prediction, key) for key in ("R", "t", "u", "v"))
+    distance = add_distances(R, t, target["R"], target["t"], points, symmetric).mean() / scale
     regularizer = orthonormality_regularizer(u, v).mean()
     return {"loss": distance + weight * regularizer, "points": distance, "regularizer": regularizer}
+
+
+def _present(prediction: Mapping[str, torch.Tensor | None], key: str) -> torch.Tensor:
+    value = prediction.get(key)
+    if value is None:
+        raise ValueError(
+            f"point_pose_loss: the prediction has no {key!r} (a 6D-rotation head predicts R, t, u, v)"
+        )
+    return value
 
 
 def log_tangent_loss(Z: torch.Tensor, Z_gt: torch.Tensor) -> torch.Tensor:
@@ -170,18 +179,8 @@ def _points(prediction, target, options: LossOptions) -> dict[str, torch.Tensor]
     if options.points is None or not options.diameter:
         raise ValueError("loss.kind=points needs the object's model points and diameter")
     t = options.normalizer.denormalize(prediction["t"].float())
-    u, v = prediction["u"], prediction["v"]
     return point_pose_loss(
-        prediction["R"],
-        t,
-        u,
-        v,
-        target["R"],
-        target["t"],
-        options.points,
-        options.symmetric,
-        options.diameter,
-        options.weight,
+        {**prediction, "t": t}, target, options.points, options.symmetric, options.diameter, options.weight
     )
 
 

@@ -1,0 +1,163 @@
+"""Issue 16, section 3: does the SPD head overtake the first-order GAP + MLP head with budget?
+
+Test ADD(-S) and rotation / translation error of the benchmark's duck against training samples seen, for
+the SPD head and the GAP + MLP control on the same trainable backbone (the benchmark recipe's last stages
+of the ImageNet Lite0, cached frozen prefix), at the paper's plateau schedule so that one run gives the
+whole curve: each run trains to the milestone epochs in turn (``trainer.resume=auto``), and its best
+validation checkpoint so far is scored on the test split at each milestone. Seed-major: every head and seed
+reaches the first milestones before any run goes on (3 seeds at ~40k samples, seed 0 further).
+
+    OMP_NUM_THREADS=1 python docs/results/crossover/crossover.py --out DIR --heads spd &
+    OMP_NUM_THREADS=1 python docs/results/crossover/crossover.py --out DIR --heads gap_mlp &
+    python docs/results/crossover/crossover.py --out DIR --plot-only   # curve.png and summary.md here
+
+Resumable: a milestone with a row in DIR/curve.jsonl is not run again; an interrupted run continues from
+its last completed epoch. The rows are copied to --record (docs/results/crossover/curve.jsonl) as they come.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+BASE = [  # the benchmark's views and recipe, the duck alone, the paper's plateau schedule
+    "synth.objects=[duck]",
+    "data.objects=[1]",
+    "synth.n_test=300",
+    "optim.schedule=plateau",
+    "trainer.log_every_n_steps=50",
+]
+
+
+def config(out: Path, head: str, seed: int, epochs: int, extra: list[str]):
+    from cov2pose.engine.config import load_config
+
+    return load_config(
+        "benchmark",
+        [
+            *BASE,
+            f"seed={seed}",
+            f"model.head={head}",
+            f"trainer.max_epochs={epochs}",
+            f"trainer.out_dir={out / f'{head}_seed{seed}'}",
+            f"data.root={out / 'data'}",
+            f"data.cache_dir={out / 'feature_cache'}",
+            "trainer.resume=auto",
+            *extra,
+        ],
+    )
+
+
+def samples_counter():
+    import lightning.pytorch as pl
+
+    class SamplesSeen(pl.Callback):
+        """Training samples seen, kept in the run's checkpoints (so a resumed run counts on)."""
+
+        def __init__(self):
+            self.samples = 0
+
+        def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx):
+            self.samples += len(batch["R"])
+
+        def state_dict(self):
+            return {"samples": self.samples}
+
+        def load_state_dict(self, state):
+            self.samples = int(state["samples"])
+
+    return SamplesSeen()
+
+
+def milestone(out: Path, head: str, seed: int, epochs: int, extra: list[str]) -> dict:
+    from cov2pose.engine.inference.evaluation import evaluate
+    from cov2pose.engine.training.run import train
+
+    cfg = config(out, head, seed, epochs, extra)
+    counter = samples_counter()
+    tic = time.perf_counter()
+    results = train(cfg, callbacks=[counter])
+    if results[0].status != "finished":
+        raise RuntimeError(f"{head} seed {seed} epoch {epochs}: {results[0].message}")
+    train_s = time.perf_counter() - tic
+    run_dir = Path(cfg.trainer.out_dir)
+    metrics = evaluate(
+        run_dir,
+        out / "data",
+        out / "eval" / f"{head}_seed{seed}_epoch{epochs}",
+        num_vis=0,
+        progress=False,
+        metrics="add",
+    )
+    keep = ("add(-s)", "rotation_error_deg_mean", "rotation_error_deg_median")
+    keep += ("translation_error_mm_mean", "translation_error_mm_median", "count")
+    obj = {key: metrics["per_object"]["1"][key] for key in keep}
+    return {
+        "head": head,
+        "seed": seed,
+        "epochs": epochs,
+        "samples": counter.samples,
+        "train_s_this_leg": round(train_s, 1),
+        "metrics": obj,
+    }
+
+
+def read_rows(path: Path) -> list[dict]:
+    return (
+        [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+    )
+
+
+def run(args) -> None:
+    from cov2pose.engine.studies.demo import synthesise_once
+
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = config(out, args.heads[0], 0, 1, args.override)
+    synthesise_once(cfg, out / "data", progress=False)  # one dataset for every run (seed 0's images)
+    plan = [(epochs, seed) for epochs in args.milestones[: args.first] for seed in args.seeds]
+    plan += [(epochs, args.seeds[0]) for epochs in args.milestones[args.first :]]
+    for epochs, seed in plan:
+        for head in args.heads:
+            rows = read_rows(out / "curve.jsonl")
+            if any((r["head"], r["seed"], r["epochs"]) == (head, seed, epochs) for r in rows):
+                continue
+            row = milestone(out, head, seed, epochs, args.override)
+            print(json.dumps(row), flush=True)
+            for path in (out / "curve.jsonl", args.record):
+                with open(path, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--heads", nargs="+", default=["spd", "gap_mlp"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--milestones", type=int, nargs="+", default=[1, 2, 4, 8, 16, 28])
+    parser.add_argument(
+        "--first", type=int, default=3, help="milestones every seed reaches (the rest: seed 0)"
+    )
+    parser.add_argument("--plot-only", action="store_true")
+    parser.add_argument(
+        "--record",
+        type=Path,
+        default=HERE / "curve.jsonl",
+        help="the committed copy of the rows (plots beside)",
+    )
+    parser.add_argument("override", nargs="*", help="KEY=VALUE overrides of every run")
+    args = parser.parse_args()
+    if not args.plot_only:
+        run(args)
+    sys.path.insert(0, str(HERE))
+    from plot_crossover import plot
+
+    plot(read_rows(args.record), args.record.parent)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,47 @@
+"""docs/results/crossover/crossover.py at a tiny size: the curve's rows, samples counted across resumed
+legs, a rerun that trains nothing, the plot."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[1] / "docs" / "results" / "crossover" / "crossover.py"
+TINY = [
+    "synth.n_train=30",
+    "synth.n_test=6",
+    "synth.workers=1",
+    "trainer.batch_size=8",
+    "data.eval_points=100",
+    "synth.write_depth=false",
+]
+
+
+def _run(out: Path, record: Path) -> subprocess.CompletedProcess:
+    command = [sys.executable, str(SCRIPT), "--out", str(out), "--record", str(record)]
+    command += ["--heads", "spd", "gap_mlp", "--seeds", "0", "1", "--milestones", "1", "2", "--first", "1"]
+    return subprocess.run([*command, *TINY], capture_output=True, text=True, timeout=900)
+
+
+def test_the_crossover_driver_makes_resumable_curves(tmp_path):
+    record = tmp_path / "committed" / "curve.jsonl"
+    record.parent.mkdir()
+    done = _run(tmp_path / "study", record)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = [json.loads(line) for line in record.read_text().splitlines()]
+    keys = sorted((r["head"], r["seed"], r["epochs"]) for r in rows)
+    assert keys == sorted(
+        [(h, s, 1) for h in ("spd", "gap_mlp") for s in (0, 1)] + [(h, 0, 2) for h in ("spd", "gap_mlp")]
+    )
+    by = {(r["head"], r["seed"], r["epochs"]): r for r in rows}
+    for head in ("spd", "gap_mlp"):
+        one, two = by[head, 0, 1]["samples"], by[head, 0, 2]["samples"]
+        assert one > 0 and two == 2 * one  # the second leg resumes the first and counts on
+        assert 0.0 <= by[head, 0, 2]["metrics"]["add(-s)"] <= 100.0
+    assert (record.parent / "curve.png").stat().st_size > 0
+    assert "| spd | 1 |" in (record.parent / "summary.md").read_text()
+    again = _run(tmp_path / "study", record)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert len(record.read_text().splitlines()) == len(rows)  # nothing trained or recorded twice
