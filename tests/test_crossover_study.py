@@ -21,7 +21,7 @@ TINY = [
 
 def _run(out: Path, record: Path) -> subprocess.CompletedProcess:
     command = [sys.executable, str(SCRIPT), "--out", str(out), "--record", str(record)]
-    command += ["--heads", "spd", "gap_mlp", "--seeds", "0", "1", "--milestones", "1", "2", "--first", "1"]
+    command += ["--variants", "spd", "gap_mlp", "--seeds", "0", "1", "--milestones", "1", "2", "--first", "1"]
     return subprocess.run([*command, *TINY], capture_output=True, text=True, timeout=900)
 
 

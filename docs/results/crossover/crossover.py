@@ -7,8 +7,9 @@ whole curve: each run trains to the milestone epochs in turn (``trainer.resume=a
 validation checkpoint so far is scored on the test split at each milestone. Seed-major: every head and seed
 reaches the first milestones before any run goes on (3 seeds at ~40k samples, seed 0 further).
 
-    OMP_NUM_THREADS=1 python docs/results/crossover/crossover.py --out DIR --heads spd &
-    OMP_NUM_THREADS=1 python docs/results/crossover/crossover.py --out DIR --heads gap_mlp &
+    python docs/results/crossover/crossover.py --out DIR --cache-only   # render, cache the features
+    OMP_NUM_THREADS=1 python docs/results/crossover/crossover.py --out DIR --variants spd &
+    OMP_NUM_THREADS=1 python docs/results/crossover/crossover.py --out DIR --variants gap_mlp &
     python docs/results/crossover/crossover.py --out DIR --plot-only   # curve.png and summary.md here
 
 Resumable: a milestone with a row in DIR/curve.jsonl is not run again; an interrupted run continues from
@@ -30,10 +31,20 @@ BASE = [  # the benchmark's views and recipe, the duck alone, the paper's platea
     "synth.n_test=300",
     "optim.schedule=plateau",
     "trainer.log_every_n_steps=50",
+    "trainer.progress_bar=false",  # one line per epoch in the log of a long unattended run
 ]
 
 
-def config(out: Path, head: str, seed: int, epochs: int, extra: list[str]):
+# the curves: a head with its own settings. The SPD head at the Stiefel step the demo's seed study chose
+# (docs/RECIPE.md section 6: at the benchmark's 1e-2 the random spatial frame hardly moves), and at 1e-2
+VARIANTS = {
+    "spd": ["model.head=spd", "optim.stiefel_lr=0.1"],
+    "spd_stiefel1e-2": ["model.head=spd", "optim.stiefel_lr=0.01"],
+    "gap_mlp": ["model.head=gap_mlp"],
+}
+
+
+def config(out: Path, variant: str, seed: int, epochs: int, extra: list[str]):
     from cov2pose.engine.config import load_config
 
     return load_config(
@@ -41,9 +52,9 @@ def config(out: Path, head: str, seed: int, epochs: int, extra: list[str]):
         [
             *BASE,
             f"seed={seed}",
-            f"model.head={head}",
+            *VARIANTS[variant],
             f"trainer.max_epochs={epochs}",
-            f"trainer.out_dir={out / f'{head}_seed{seed}'}",
+            f"trainer.out_dir={out / f'{variant}_seed{seed}'}",
             f"data.root={out / 'data'}",
             f"data.cache_dir={out / 'feature_cache'}",
             "trainer.resume=auto",
@@ -73,22 +84,22 @@ def samples_counter():
     return SamplesSeen()
 
 
-def milestone(out: Path, head: str, seed: int, epochs: int, extra: list[str]) -> dict:
+def milestone(out: Path, variant: str, seed: int, epochs: int, extra: list[str]) -> dict:
     from cov2pose.engine.inference.evaluation import evaluate
     from cov2pose.engine.training.run import train
 
-    cfg = config(out, head, seed, epochs, extra)
+    cfg = config(out, variant, seed, epochs, extra)
     counter = samples_counter()
     tic = time.perf_counter()
     results = train(cfg, callbacks=[counter])
     if results[0].status != "finished":
-        raise RuntimeError(f"{head} seed {seed} epoch {epochs}: {results[0].message}")
+        raise RuntimeError(f"{variant} seed {seed} epoch {epochs}: {results[0].message}")
     train_s = time.perf_counter() - tic
     run_dir = Path(cfg.trainer.out_dir)
     metrics = evaluate(
         run_dir,
         out / "data",
-        out / "eval" / f"{head}_seed{seed}_epoch{epochs}",
+        out / "eval" / f"{variant}_seed{seed}_epoch{epochs}",
         num_vis=0,
         progress=False,
         metrics="add",
@@ -97,7 +108,8 @@ def milestone(out: Path, head: str, seed: int, epochs: int, extra: list[str]) ->
     keep += ("translation_error_mm_mean", "translation_error_mm_median", "count")
     obj = {key: metrics["per_object"]["1"][key] for key in keep}
     return {
-        "head": head,
+        "head": variant,
+        "settings": VARIANTS[variant] + extra,
         "seed": seed,
         "epochs": epochs,
         "samples": counter.samples,
@@ -117,16 +129,22 @@ def run(args) -> None:
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    cfg = config(out, args.heads[0], 0, 1, args.override)
+    cfg = config(out, args.variants[0], 0, 1, args.override)
     synthesise_once(cfg, out / "data", progress=False)  # one dataset for every run (seed 0's images)
+    if args.cache_only:  # the frozen prefix's features, once, before parallel runs share them
+        from cov2pose.engine.training.run import build_datamodule, build_network
+
+        model, split = build_network(cfg)
+        build_datamodule(cfg, 1, model, split).prepare_data()
+        return
     plan = [(epochs, seed) for epochs in args.milestones[: args.first] for seed in args.seeds]
     plan += [(epochs, args.seeds[0]) for epochs in args.milestones[args.first :]]
     for epochs, seed in plan:
-        for head in args.heads:
+        for variant in args.variants:
             rows = read_rows(out / "curve.jsonl")
-            if any((r["head"], r["seed"], r["epochs"]) == (head, seed, epochs) for r in rows):
+            if any((r["head"], r["seed"], r["epochs"]) == (variant, seed, epochs) for r in rows):
                 continue
-            row = milestone(out, head, seed, epochs, args.override)
+            row = milestone(out, variant, seed, epochs, args.override)
             print(json.dumps(row), flush=True)
             for path in (out / "curve.jsonl", args.record):
                 with open(path, "a") as f:
@@ -136,13 +154,14 @@ def run(args) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--heads", nargs="+", default=["spd", "gap_mlp"])
+    parser.add_argument("--variants", nargs="+", default=["spd", "gap_mlp"], choices=list(VARIANTS))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--milestones", type=int, nargs="+", default=[1, 2, 4, 8, 16, 28])
     parser.add_argument(
         "--first", type=int, default=3, help="milestones every seed reaches (the rest: seed 0)"
     )
     parser.add_argument("--plot-only", action="store_true")
+    parser.add_argument("--cache-only", action="store_true", help="render and cache the features, then stop")
     parser.add_argument(
         "--record",
         type=Path,

@@ -6,7 +6,11 @@ import statistics
 from collections import defaultdict
 from pathlib import Path
 
-LABELS = {"spd": "SPD head (spatial covariance, BiMap/ReEig)", "gap_mlp": "GAP + MLP (first-order control)"}
+LABELS = {
+    "spd": "SPD head (spatial covariance, BiMap/ReEig), Stiefel lr 1e-1",
+    "spd_stiefel1e-2": "SPD head, Stiefel lr 1e-2 (the benchmark's)",
+    "gap_mlp": "GAP + MLP (first-order control)",
+}
 METRICS = [
     ("add(-s)", "test ADD(-S) (%)"),
     ("rotation_error_deg_mean", "rotation error (deg, mean)"),
