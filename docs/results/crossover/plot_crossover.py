@@ -36,23 +36,26 @@ def plot(rows: list[dict], folder: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     by = grouped(rows)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     for ax, (key, label) in zip(axes, METRICS, strict=True):
         for head, epochs in sorted(by.items()):
-            xs, means, lows, highs = [], [], [], []
-            for e in sorted(epochs):
-                group = epochs[e]
-                vals = [value(r, key) for r in group]
-                xs.append(statistics.mean(r["samples"] for r in group))
-                means.append(statistics.mean(vals))
-                lows.append(min(vals))
-                highs.append(max(vals))
-                ax.scatter([r["samples"] for r in group], vals, s=12, alpha=0.5)
-            line = ax.plot(xs, means, marker="o", label=LABELS.get(head, head))[0]
-            ax.fill_between(xs, lows, highs, color=line.get_color(), alpha=0.15)
+            groups = [epochs[e] for e in sorted(epochs)]
+            xs = [statistics.mean(r["samples"] for r in group) for group in groups]
+            vals = [[value(r, key) for r in group] for group in groups]
+            line = ax.plot(xs, [statistics.mean(v) for v in vals], marker="o", label=LABELS.get(head, head))[
+                0
+            ]
+            colour = line.get_color()
+            ax.fill_between(xs, [min(v) for v in vals], [max(v) for v in vals], color=colour, alpha=0.15)
+            for group, v in zip(groups, vals, strict=True):
+                ax.scatter([r["samples"] for r in group], v, s=12, alpha=0.6, color=colour)
         ax.set_xscale("log")
+        ax.set_xticks(sorted({row["samples"] for row in rows}))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:.0f}k"))
+        ax.xaxis.set_minor_formatter(FuncFormatter(lambda x, _: ""))
         ax.set_xlabel("training samples seen")
         ax.set_title(label)
         ax.grid(True, which="both", alpha=0.3)
