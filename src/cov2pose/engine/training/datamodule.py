@@ -263,9 +263,7 @@ class PoseDataModule(pl.LightningDataModule):
             if not self.progress:  # no bar: say what the next minutes are spent on, and how long it took
                 print(f"caching backbone features of {len(paths)} images ...", file=sys.stderr, flush=True)
             tic = time.perf_counter()
-            features = extract_features(
-                extractor, images, self.data.cache_batch_size, progress=self.progress
-            )
+            features = extract_features(extractor, images, self.data.cache_batch_size, progress=self.progress)
             if not self.progress:
                 print(f"cached in {time.perf_counter() - tic:.0f} s", file=sys.stderr, flush=True)
             return features
