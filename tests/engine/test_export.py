@@ -63,13 +63,14 @@ def test_cov2pose_is_hidden_from_the_standalone_process(tmp_path):
 def test_exported_program_gives_the_checkpoints_poses_without_cov2pose(
     untrained_checkpoint, tiny_dataset, tmp_path, capsys
 ):
-    from cov2pose.engine.inference.prediction import PosePredictor, read_image_checked
+    from cov2pose.data.base import read_rgb
+    from cov2pose.engine.inference.prediction import PosePredictor
 
     out = tmp_path / "duck.pt2"
     assert main(["export", str(untrained_checkpoint), "--out", str(out)]) == 0
     assert "wrote" in capsys.readouterr().out
     paths = sorted((tiny_dataset / "train_pbr").glob("*/rgb/*.png"))[:8]
-    pictures = [read_image_checked(p) for p in paths]
+    pictures = [read_rgb(p) for p in paths]
     images = {f"batch{n}": torch.from_numpy(np.stack(pictures[:n])) for n in (1, 8)}
     poses, image_size = _standalone_poses(out, images, tmp_path)
     assert image_size == [96, 128]

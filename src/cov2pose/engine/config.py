@@ -47,7 +47,6 @@ Schedule = Literal["plateau", "cosine"]
 LOSS_KINDS = tuple(kind for kind in LOSSES if kind not in OWN_LOSSES.values())
 LossKind = Literal[LOSS_KINDS]  # type: ignore[valid-type]
 DATASET_KINDS, SCHEDULES = get_args(DatasetKind), get_args(Schedule)
-OWN_LOSS_HEADS = tuple(OWN_LOSSES)
 PositiveInt = Annotated[int, Field(ge=1)]
 NonNegative = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
 OpenFraction = Annotated[float, Field(gt=0.0, lt=1.0)]
@@ -267,7 +266,7 @@ class Config(Section):
                 "data.cache_features=true needs model.freeze_backbone=true or model.trainable_stages: cached "
                 "features of a backbone that trains would go stale"
             )
-        if self.loss.kind != "pose" and self.model.head in OWN_LOSS_HEADS:
+        if self.loss.kind != "pose" and self.model.head in OWN_LOSSES:
             raise ValueError(
                 f"loss.kind={self.loss.kind!r} needs a head that decodes the 6D rotation; "
                 f"model.head={self.model.head!r} trains on its own loss (use loss.kind=pose)"

@@ -19,16 +19,6 @@ from cov2pose.pose import TranslationNormalizer
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
-def read_image_checked(path: str | Path, expected_size: Sequence[int] | None = None) -> np.ndarray:
-    """An RGB uint8 (H, W, 3) image (:func:`cov2pose.data.base.read_rgb`, the one image reader); another
-    size than ``expected_size`` (H, W) raises."""
-    from cov2pose.data.base import read_rgb
-
-    image = read_rgb(path)
-    _check_size(path, image.shape[:2], expected_size)
-    return image
-
-
 def _check_size(path, size, expected_size) -> None:
     if expected_size is not None and tuple(size) != tuple(int(s) for s in expected_size):
         raise ValueError(
@@ -262,7 +252,7 @@ def _predict_chunk(
 
 
 def _check_header(path: Path, expected_size) -> None:
-    """The checks of :func:`read_image_checked` from the file's header alone (no decoding)."""
+    """The colour-mode and size checks of a decoded image from the file's header alone (no decoding)."""
     from cov2pose.data.base import check_colour_mode, read_image_header
 
     mode, bands, size = read_image_header(path)
