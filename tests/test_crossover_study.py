@@ -19,10 +19,10 @@ TINY = [
 ]
 
 
-def _run(out: Path, record: Path) -> subprocess.CompletedProcess:
-    command = [sys.executable, str(SCRIPT), "--out", str(out), "--record", str(record)]
-    command += ["--variants", "spd", "gap_mlp", "--seeds", "0", "1", "--milestones", "1", "2", "--first", "1"]
-    return subprocess.run([*command, *TINY], capture_output=True, text=True, timeout=900)
+def _run(out: Path, record: Path, *plan: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, str(SCRIPT), "--out", str(out), "--record", str(record), "--variants", "spd"]
+    plan = plan or ("--seeds", "0", "1", "--milestones", "1", "2", "--first", "1")  # a one-value option last
+    return subprocess.run([*command, "gap_mlp", *plan, *TINY], capture_output=True, text=True, timeout=900)
 
 
 def test_the_crossover_driver_makes_resumable_curves(tmp_path):
@@ -45,3 +45,14 @@ def test_the_crossover_driver_makes_resumable_curves(tmp_path):
     again = _run(tmp_path / "study", record)
     assert again.returncode == 0, again.stderr[-3000:]
     assert len(record.read_text().splitlines()) == len(rows)  # nothing trained or recorded twice
+
+    # the stages axis: the same heads with one more trainable stage, in their own runs, at the budget
+    # every stage count reached (epoch 1 here)
+    deeper = _run(tmp_path / "study", record, "--seeds", "0", "--milestones", "1", "--stages", "4")
+    assert deeper.returncode == 0, deeper.stderr[-3000:]
+    rows = [json.loads(line) for line in record.read_text().splitlines()]
+    assert sorted((r["head"], r["stages"]) for r in rows if r["stages"] == 4) == [("gap_mlp", 4), ("spd", 4)]
+    assert (tmp_path / "study" / "spd_k4_seed0").is_dir()
+    assert (record.parent / "stages.png").stat().st_size > 0
+    table = (record.parent / "summary.md").read_text()
+    assert "| spd | 4 | 1 |" in table and "| spd | 3 | 1 |" in table

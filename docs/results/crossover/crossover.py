@@ -12,6 +12,9 @@ reaches the first milestones before any run goes on (3 seeds at ~40k samples, se
     OMP_NUM_THREADS=1 python docs/results/crossover/crossover.py --out DIR --variants gap_mlp &
     python docs/results/crossover/crossover.py --out DIR --plot-only   # curve.png and summary.md here
 
+The trainable-stages axis: the same runs with ``--stages K`` (the last K backbone stages trained; their own
+feature cache, so ``--cache-only --stages K`` first), plotted against K at the first milestones' budget.
+
 Resumable: a milestone with a row in DIR/curve.jsonl is not run again; an interrupted run continues from
 its last completed epoch. The rows are copied to --record (docs/results/crossover/curve.jsonl) as they come.
 """
@@ -44,7 +47,18 @@ VARIANTS = {
 }
 
 
-def config(out: Path, variant: str, seed: int, epochs: int, extra: list[str]):
+BENCHMARK_STAGES = 3  # benchmark.yaml's model.trainable_stages: the curves' runs keep their plain names
+
+
+def run_name(variant: str, seed: int, stages: int) -> str:
+    return f"{variant}_seed{seed}" if stages == BENCHMARK_STAGES else f"{variant}_k{stages}_seed{seed}"
+
+
+def stages_of(row: dict) -> int:
+    return int(row.get("stages", BENCHMARK_STAGES))
+
+
+def config(out: Path, variant: str, seed: int, epochs: int, extra: list[str], stages: int = BENCHMARK_STAGES):
     from cov2pose.engine.config import load_config
 
     return load_config(
@@ -53,8 +67,9 @@ def config(out: Path, variant: str, seed: int, epochs: int, extra: list[str]):
             *BASE,
             f"seed={seed}",
             *VARIANTS[variant],
+            f"model.trainable_stages={stages}",
             f"trainer.max_epochs={epochs}",
-            f"trainer.out_dir={out / f'{variant}_seed{seed}'}",
+            f"trainer.out_dir={out / run_name(variant, seed, stages)}",
             f"data.root={out / 'data'}",
             f"data.cache_dir={out / 'feature_cache'}",
             "trainer.resume=auto",
@@ -84,11 +99,11 @@ def samples_counter():
     return SamplesSeen()
 
 
-def milestone(out: Path, variant: str, seed: int, epochs: int, extra: list[str]) -> dict:
+def milestone(out: Path, variant: str, seed: int, epochs: int, extra: list[str], stages: int) -> dict:
     from cov2pose.engine.inference.evaluation import evaluate
     from cov2pose.engine.training.run import train
 
-    cfg = config(out, variant, seed, epochs, extra)
+    cfg = config(out, variant, seed, epochs, extra, stages)
     counter = samples_counter()
     tic = time.perf_counter()
     results = train(cfg, callbacks=[counter])
@@ -99,7 +114,7 @@ def milestone(out: Path, variant: str, seed: int, epochs: int, extra: list[str])
     metrics = evaluate(
         run_dir,
         out / "data",
-        out / "eval" / f"{variant}_seed{seed}_epoch{epochs}",
+        out / "eval" / f"{run_name(variant, seed, stages)}_epoch{epochs}",
         num_vis=0,
         progress=False,
         metrics="add",
@@ -111,6 +126,7 @@ def milestone(out: Path, variant: str, seed: int, epochs: int, extra: list[str])
         "head": variant,
         "settings": VARIANTS[variant] + extra,
         "seed": seed,
+        "stages": stages,
         "epochs": epochs,
         "samples": counter.samples,
         "train_s_this_leg": round(train_s, 1),
@@ -129,7 +145,7 @@ def run(args) -> None:
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    cfg = config(out, args.variants[0], 0, 1, args.override)
+    cfg = config(out, args.variants[0], 0, 1, args.override, args.stages)
     synthesise_once(cfg, out / "data", progress=False)  # one dataset for every run (seed 0's images)
     if args.cache_only:  # the frozen prefix's features, once, before parallel runs share them
         from cov2pose.engine.training.run import build_datamodule, build_network
@@ -142,9 +158,10 @@ def run(args) -> None:
     for epochs, seed in plan:
         for variant in args.variants:
             rows = read_rows(out / "curve.jsonl")
-            if any((r["head"], r["seed"], r["epochs"]) == (variant, seed, epochs) for r in rows):
+            done = {(r["head"], r["seed"], stages_of(r), r["epochs"]) for r in rows}
+            if (variant, seed, args.stages, epochs) in done:
                 continue
-            row = milestone(out, variant, seed, epochs, args.override)
+            row = milestone(out, variant, seed, epochs, args.override, args.stages)
             print(json.dumps(row), flush=True)
             for path in (out / "curve.jsonl", args.record):
                 with open(path, "a") as f:
@@ -159,6 +176,12 @@ def main() -> None:
     parser.add_argument("--milestones", type=int, nargs="+", default=[1, 2, 4, 8, 16, 28])
     parser.add_argument(
         "--first", type=int, default=3, help="milestones every seed reaches (the rest: seed 0)"
+    )
+    parser.add_argument(
+        "--stages",
+        type=int,
+        default=BENCHMARK_STAGES,
+        help="trainable backbone stages (the stages axis; the curves use the benchmark's 3)",
     )
     parser.add_argument("--plot-only", action="store_true")
     parser.add_argument("--cache-only", action="store_true", help="render and cache the features, then stop")

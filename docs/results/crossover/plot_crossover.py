@@ -18,8 +18,15 @@ METRICS = [
 ]
 
 
+CURVE_STAGES = 3  # the curves' trainable stages (the benchmark's); other counts make the stages axis
+
+
 def value(row: dict, key: str) -> float:
     return float(row["metrics"][key])
+
+
+def stages_of(row: dict) -> int:
+    return int(row.get("stages", CURVE_STAGES))
 
 
 def grouped(rows: list[dict]) -> dict[str, dict[int, list[dict]]]:
@@ -30,12 +37,25 @@ def grouped(rows: list[dict]) -> dict[str, dict[int, list[dict]]]:
 
 
 def plot(rows: list[dict], folder: Path) -> None:
-    if not rows:
+    curve = [r for r in rows if stages_of(r) == CURVE_STAGES]
+    if not curve:
         return
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    plot_curve(plt, curve, folder)
+    axis = stages_axis(rows)
+    if len({k for k, _ in axis}) > 1:
+        plot_stages(plt, axis, folder)
+    text = summary(grouped(curve))
+    if axis:
+        text += "\n" + stages_summary(axis)
+    (folder / "summary.md").write_text(text)
+
+
+def plot_curve(plt, rows: list[dict], folder: Path) -> None:
     from matplotlib.ticker import FuncFormatter
 
     by = grouped(rows)
@@ -66,7 +86,60 @@ def plot(rows: list[dict], folder: Path) -> None:
     fig.tight_layout()
     fig.savefig(folder / "curve.png", dpi=110)
     plt.close(fig)
-    (folder / "summary.md").write_text(summary(by))
+
+
+def stages_axis(rows: list[dict]) -> list[tuple[int, dict]]:
+    """``(stages, row)`` of seed 0 at the largest milestone every measured stage count reached (the
+    stages axis compares the counts at one budget)."""
+    seed0 = [r for r in rows if r["seed"] == 0]
+    reached: dict[int, set[int]] = defaultdict(set)
+    for r in seed0:
+        reached[stages_of(r)].add(r["epochs"])
+    if len(reached) < 2:
+        return []
+    common = set.intersection(*reached.values())
+    if not common:
+        return []
+    budget = max(common)
+    axis = []
+    for r in seed0:
+        if r["epochs"] == budget:
+            legs = [q for q in seed0 if (q["head"], stages_of(q)) == (r["head"], stages_of(r))]
+            seconds = sum(q["train_s_this_leg"] for q in legs if q["epochs"] <= budget)
+            axis.append((stages_of(r), {**r, "train_s_total": seconds}))
+    return sorted(axis, key=lambda kr: kr[0])
+
+
+def plot_stages(plt, axis: list[tuple[int, dict]], folder: Path) -> None:
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    heads = sorted({r["head"] for _, r in axis})
+    for ax, (key, label) in zip(axes, METRICS, strict=True):
+        for head in heads:
+            points = [(k, value(r, key)) for k, r in axis if r["head"] == head]
+            ax.plot(*zip(*points, strict=True), marker="o", label=LABELS.get(head, head))
+        ax.set_xticks(sorted({k for k, _ in axis}))
+        ax.set_xlabel("trainable backbone stages (the last K of Lite0's 7)")
+        ax.set_title(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8)
+    epochs, samples = axis[0][1]["epochs"], axis[0][1]["samples"]
+    budget = f"{epochs} epochs ({samples / 1000:.0f}k samples) per run"
+    fig.suptitle(f"Benchmark duck, seed 0, {budget}, plateau LR")
+    fig.tight_layout()
+    fig.savefig(folder / "stages.png", dpi=110)
+    plt.close(fig)
+
+
+def stages_summary(axis: list[tuple[int, dict]]) -> str:
+    header = "| head | stages | epochs | samples | test ADD(-S) % | rot. deg | trans. mm | train s |"
+    lines = [header, "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for k, r in sorted(axis, key=lambda kr: (kr[1]["head"], kr[0])):
+        lines.append(
+            f"| {r['head']} | {k} | {r['epochs']} | {r['samples']} | {value(r, 'add(-s)'):.1f} "
+            f"| {value(r, 'rotation_error_deg_mean'):.1f} | {value(r, 'translation_error_mm_mean'):.1f} "
+            f"| {r['train_s_total']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def summary(by) -> str:
