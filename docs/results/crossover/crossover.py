@@ -22,6 +22,7 @@ its last completed epoch. The rows are copied to --record (docs/results/crossove
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -47,18 +48,19 @@ VARIANTS = {
 }
 
 
-BENCHMARK_STAGES = 3  # benchmark.yaml's model.trainable_stages: the curves' runs keep their plain names
+@functools.cache
+def benchmark_stages() -> int:
+    """The benchmark recipe's trainable stages: the curves' stage count (their runs keep plain names)."""
+    from cov2pose.engine.config import load_config
+
+    return load_config("benchmark").model.trainable_stages
 
 
 def run_name(variant: str, seed: int, stages: int) -> str:
-    return f"{variant}_seed{seed}" if stages == BENCHMARK_STAGES else f"{variant}_k{stages}_seed{seed}"
+    return f"{variant}_seed{seed}" if stages == benchmark_stages() else f"{variant}_k{stages}_seed{seed}"
 
 
-def stages_of(row: dict) -> int:
-    return int(row.get("stages", BENCHMARK_STAGES))
-
-
-def config(out: Path, variant: str, seed: int, epochs: int, extra: list[str], stages: int = BENCHMARK_STAGES):
+def config(out: Path, variant: str, seed: int, epochs: int, extra: list[str], stages: int):
     from cov2pose.engine.config import load_config
 
     return load_config(
@@ -158,7 +160,7 @@ def run(args) -> None:
     for epochs, seed in plan:
         for variant in args.variants:
             rows = read_rows(out / "curve.jsonl")
-            done = {(r["head"], r["seed"], stages_of(r), r["epochs"]) for r in rows}
+            done = {(r["head"], r["seed"], r["stages"], r["epochs"]) for r in rows}
             if (variant, seed, args.stages, epochs) in done:
                 continue
             row = milestone(out, variant, seed, epochs, args.override, args.stages)
@@ -180,8 +182,8 @@ def main() -> None:
     parser.add_argument(
         "--stages",
         type=int,
-        default=BENCHMARK_STAGES,
-        help="trainable backbone stages (the stages axis; the curves use the benchmark's 3)",
+        default=None,
+        help="trainable backbone stages (the stages axis; default: the benchmark recipe's, the curves')",
     )
     parser.add_argument("--plot-only", action="store_true")
     parser.add_argument("--cache-only", action="store_true", help="render and cache the features, then stop")
@@ -193,12 +195,14 @@ def main() -> None:
     )
     parser.add_argument("override", nargs="*", help="KEY=VALUE overrides of every run")
     args = parser.parse_args()
+    if args.stages is None:
+        args.stages = benchmark_stages()
     if not args.plot_only:
         run(args)
     sys.path.insert(0, str(HERE))
     from plot_crossover import plot
 
-    plot(read_rows(args.record), args.record.parent)
+    plot(read_rows(args.record), args.record.parent, benchmark_stages())
 
 
 if __name__ == "__main__":

@@ -18,15 +18,8 @@ METRICS = [
 ]
 
 
-CURVE_STAGES = 3  # the curves' trainable stages (the benchmark's); other counts make the stages axis
-
-
 def value(row: dict, key: str) -> float:
     return float(row["metrics"][key])
-
-
-def stages_of(row: dict) -> int:
-    return int(row.get("stages", CURVE_STAGES))
 
 
 def grouped(rows: list[dict]) -> dict[str, dict[int, list[dict]]]:
@@ -36,8 +29,9 @@ def grouped(rows: list[dict]) -> dict[str, dict[int, list[dict]]]:
     return by
 
 
-def plot(rows: list[dict], folder: Path) -> None:
-    curve = [r for r in rows if stages_of(r) == CURVE_STAGES]
+def plot(rows: list[dict], folder: Path, curve_stages: int) -> None:
+    """curve.png of the rows with ``curve_stages`` trainable stages, stages.png once other counts ran."""
+    curve = [r for r in rows if r["stages"] == curve_stages]
     if not curve:
         return
     import matplotlib
@@ -46,11 +40,10 @@ def plot(rows: list[dict], folder: Path) -> None:
     import matplotlib.pyplot as plt
 
     plot_curve(plt, curve, folder)
-    axis = stages_axis(rows)
-    if len({k for k, _ in axis}) > 1:
-        plot_stages(plt, axis, folder)
     text = summary(grouped(curve))
+    axis = stages_axis(rows)
     if axis:
+        plot_stages(plt, axis, folder)
         text += "\n" + stages_summary(axis)
     (folder / "summary.md").write_text(text)
 
@@ -94,7 +87,7 @@ def stages_axis(rows: list[dict]) -> list[tuple[int, dict]]:
     seed0 = [r for r in rows if r["seed"] == 0]
     reached: dict[int, set[int]] = defaultdict(set)
     for r in seed0:
-        reached[stages_of(r)].add(r["epochs"])
+        reached[r["stages"]].add(r["epochs"])
     if len(reached) < 2:
         return []
     common = set.intersection(*reached.values())
@@ -104,9 +97,9 @@ def stages_axis(rows: list[dict]) -> list[tuple[int, dict]]:
     axis = []
     for r in seed0:
         if r["epochs"] == budget:
-            legs = [q for q in seed0 if (q["head"], stages_of(q)) == (r["head"], stages_of(r))]
+            legs = [q for q in seed0 if (q["head"], q["stages"]) == (r["head"], r["stages"])]
             seconds = sum(q["train_s_this_leg"] for q in legs if q["epochs"] <= budget)
-            axis.append((stages_of(r), {**r, "train_s_total": seconds}))
+            axis.append((r["stages"], {**r, "train_s_total": seconds}))
     return sorted(axis, key=lambda kr: kr[0])
 
 
