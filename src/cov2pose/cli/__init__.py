@@ -27,6 +27,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "cov2pose.cli.export",
         "write a checkpoint as a torch.export program (.pt2) that runs without cov2pose",
     ),
+    "crop": (
+        "cov2pose.cli.crop",
+        "object-centred crops of a BOP dataset as a virtual camera (ground-truth 2D boxes)",
+    ),
     "demo": ("cov2pose.cli.demo", "synthesise data, train, evaluate: the whole pipeline on the CPU"),
     "benchmark": (
         "cov2pose.cli.benchmark",

@@ -53,11 +53,11 @@ loss:
   kind: symmetric
 optim:
   lr: 1.0e-3
-  stiefel_lr: 1.0e-2
+  stiefel_lr: 1.0e-1  # the SPD head's spatial frame must move (docs/RECIPE.md, section 6)
   schedule: cosine
 trainer:
   out_dir: cov2pose-benchmark/run
-  max_epochs: 4
+  max_epochs: 8  # ~25 of the 30 training minutes per object on a 2-core CPU (190 s an epoch), caching the rest
   batch_size: 32
   accelerator: cpu
   log_every_n_steps: 20

@@ -1,0 +1,201 @@
+"""Virtual-camera crops: the rotation to the box's ray (closed form and scipy), the warp against the
+projection of the 3D model in the virtual camera, the depth against a plane's closed form and against the BOP
+evaluator's VSD of the true poses, the pose round trip through a results CSV, and the file rules."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from cov2pose.cli import main
+from cov2pose.data.bop import BOPObjectDataset
+from cov2pose.data.bop_io import load_model_points, load_scene
+from cov2pose.data.object_crop import (
+    CropSpec,
+    crop_dataset,
+    pose_from_virtual,
+    pose_to_virtual,
+    rotation_to_ray,
+    uncrop_results,
+    virtual_intrinsics,
+    warp_depth,
+)
+from cov2pose.data.results import read_results_csv, write_results_csv
+
+K = np.array([[300.0, 0.0, 160.0], [0.0, 310.0, 120.0], [0.0, 0.0, 1.0]])
+
+
+@pytest.mark.parametrize("uv", [(160.0, 120.0), (10.0, 5.0), (300.0, 230.0), (161.0, 40.0)])
+def test_the_rotation_turns_the_pixel_ray_onto_the_axis_by_the_smallest_angle(uv):
+    R_v = rotation_to_ray(K, np.array(uv))
+    ray = np.linalg.solve(K, [uv[0], uv[1], 1.0])
+    ray /= np.linalg.norm(ray)
+    np.testing.assert_allclose(R_v @ ray, [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(R_v @ R_v.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R_v) == pytest.approx(1.0)
+    scipy_R, _ = Rotation.align_vectors([[0.0, 0.0, 1.0]], [ray])  # the minimal rotation for one pair
+    np.testing.assert_allclose(R_v, scipy_R.as_matrix(), atol=1e-9)
+
+
+def test_poses_round_trip_and_frame_free_errors_are_unchanged():
+    rng = np.random.default_rng(0)
+    R_v = rotation_to_ray(K, np.array([30.0, 200.0]))
+    R, R_est = Rotation.random(2, random_state=1).as_matrix()
+    t, t_est = rng.normal(size=(2, 3)) * 50 + [0, 0, 600]
+    back = pose_from_virtual(*pose_to_virtual(R, t, R_v), R_v)
+    np.testing.assert_allclose(back[0], R, atol=1e-12)
+    np.testing.assert_allclose(back[1], t, atol=1e-9)
+    points = rng.normal(size=(50, 3)) * 40
+    Rv, tv = pose_to_virtual(R, t, R_v)
+    Rv_est, tv_est = pose_to_virtual(R_est, t_est, R_v)
+    add = np.linalg.norm(points @ R.T + t - points @ R_est.T - t_est, axis=1).mean()
+    add_v = np.linalg.norm(points @ Rv.T + tv - points @ Rv_est.T - tv_est, axis=1).mean()
+    assert add_v == pytest.approx(add)
+    assert np.linalg.norm(tv - tv_est) == pytest.approx(np.linalg.norm(t - t_est))
+
+
+def test_the_virtual_depth_of_a_plane_is_the_closed_form():
+    """Source depth of the plane n . X = c; the virtual camera sees the same plane turned by R_v."""
+    n, c = np.array([0.1, -0.2, 1.0]), 800.0
+    v, u = np.mgrid[0:240, 0:320].astype(np.float64)
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+    depth = c / (rays @ n)  # z of the point on the ray through (u, v): X = z * ray
+    R_v = rotation_to_ray(K, np.array([60.0, 50.0]))
+    K_v = virtual_intrinsics(400.0, 64)
+    got = warp_depth(depth, K, K_v, R_v, 64)
+    vv, uu = np.mgrid[0:64, 0:64].astype(np.float64)
+    rays_v = np.stack([(uu - K_v[0, 2]) / 400.0, (vv - K_v[1, 2]) / 400.0, np.ones_like(uu)], axis=-1)
+    expected = c / (rays_v @ (R_v @ n))  # the plane in the virtual frame: (R_v n) . X' = c
+    # nearest-neighbour resampling: within the depth change across one source pixel
+    np.testing.assert_allclose(got, expected, rtol=5e-3)
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    """Duck and cup in 4 training and 3 test images of 128 x 96 with depth."""
+    from cov2pose.data.synthetic import generate_dataset
+
+    root = tmp_path_factory.mktemp("crop") / "data"
+    generate_dataset(
+        root, objects=["duck", "cup"], width=128, height=96, occluders=1, progress=False, n_train=4,
+        n_test=3, preview=False,
+    )  # fmt: skip
+    return root
+
+
+@pytest.fixture(scope="module")
+def cropped(source, tmp_path_factory):
+    out = tmp_path_factory.mktemp("crop_out") / "cropped"
+    return crop_dataset(source, out, ["train_pbr", "test"], [1, 2], CropSpec(size=64))
+
+
+def test_each_instance_becomes_one_centred_image_with_its_pose_in_the_virtual_camera(source, cropped):
+    for split in ("train_pbr", "test"):
+        for obj_id in (1, 2):
+            src = BOPObjectDataset(source, split, obj_id, min_visib_fract=0.0)
+            dst = BOPObjectDataset(cropped, split, obj_id, min_visib_fract=0.0)
+            assert len(dst) == len(src) > 0
+            _, t = dst.poses()
+            _, t_src = src.poses()
+            np.testing.assert_allclose(
+                np.sort(np.linalg.norm(t, axis=1)), np.sort(np.linalg.norm(t_src, axis=1))
+            )
+            assert (np.abs(t[:, :2]) < 0.35 * t[:, 2:]).all()  # near the axis: the box centre is
+
+
+def test_the_warped_mask_is_where_the_model_projects_in_the_virtual_camera(cropped):
+    """Image warping (the source mask through H) against geometry (the 3D model through K_v, R', t'): every
+    projected vertex within a pixel of the warped silhouette, and a 2-pixel shift of the projection is not."""
+    import cv2
+
+    from cov2pose.data.base import read_mask
+
+    points = load_model_points(cropped, 1)
+    scene = load_scene(cropped / "test" / "000000", obj_id=1)
+    for inst in scene.instances:
+        uvw = (points @ inst.R.T + inst.t) @ scene.cam_K[inst.im_id].T
+        mask = read_mask(scene.scene_dir / "mask" / f"{inst.im_id:06d}_000000.png")
+        near = cv2.dilate(mask, np.ones((3, 3), np.uint8))
+
+        at = {shift: _covered(near, uvw, shift) for shift in ((0, 0), (2, 0), (-2, 0), (0, 2), (0, -2))}
+        assert at[(0, 0)] > 0.995
+        assert max(v for s, v in at.items() if s != (0, 0)) < at[(0, 0)] - 0.01
+
+
+def _covered(mask, uvw, shift) -> float:
+    """The fraction of projected points (uvw (P, 3)) shifted by ``shift`` px that fall on ``mask``."""
+    uv = np.round(uvw[:, :2] / uvw[:, 2:] + np.asarray(shift)).astype(int)
+    inside = (uv >= 0).all(1) & (uv < mask.shape[0]).all(1)
+    assert inside.mean() > 0.8
+    return float(mask[uv[inside, 1], uv[inside, 0]].mean())
+
+
+def test_the_evaluator_scores_the_true_poses_of_the_crops_at_full_recall(cropped):
+    """VSD renders the model at the pose with K_v and compares it with the warped depth: all three AR
+    terms at 100 only if image, depth, intrinsics and pose agree."""
+    from cov2pose.engine.inference.bop_ar import object_recall_counts
+
+    dataset = BOPObjectDataset(cropped, "test", 1, min_visib_fract=0.0)
+    R, t = dataset.poses()
+    keys = [(s, i) for s, i, _ in dataset.keys()]
+    counts, reason = object_recall_counts(cropped, "test", 1, keys, R, t, np.ones(len(R)))
+    assert reason is None
+    assert counts.scores() == {"ar_vsd": 100.0, "ar_mssd": 100.0, "ar_mspd": 100.0, "ar": 100.0}
+
+
+def test_results_map_back_to_the_source_images_and_cameras(source, cropped, tmp_path):
+    dataset = BOPObjectDataset(cropped, "test", 2, min_visib_fract=0.0)
+    R, t = dataset.poses()
+    rows = [
+        {"scene_id": s, "im_id": i, "obj_id": 2, "R": R[n], "t": t[n]}
+        for n, (s, i, _) in enumerate(dataset.keys())
+    ]
+    write_results_csv(tmp_path / "crops.csv", rows)
+    uncrop_results(tmp_path / "crops.csv", cropped, tmp_path / "source.csv")
+    truth = BOPObjectDataset(source, "test", 2, min_visib_fract=0.0)
+    R_src, t_src = truth.poses()
+    by_image = {(s, i): n for n, (s, i, _) in enumerate(truth.keys())}
+    for row in read_results_csv(tmp_path / "source.csv"):
+        n = by_image[(row["scene_id"], row["im_id"])]
+        np.testing.assert_allclose(row["R"], R_src[n], atol=1e-9)
+        np.testing.assert_allclose(row["t"], t_src[n], atol=1e-6)
+
+
+def test_a_row_of_no_cropped_image_is_refused_by_name(cropped, tmp_path):
+    rows = [{"scene_id": 0, "im_id": 999, "obj_id": 1, "R": np.eye(3), "t": [0.0, 0.0, 500.0]}]
+    write_results_csv(tmp_path / "bad.csv", rows)
+    with pytest.raises(ValueError, match="image 999 is not a cropped image"):
+        uncrop_results(tmp_path / "bad.csv", cropped, tmp_path / "out.csv")
+
+
+def test_the_focal_length_puts_the_median_box_at_size_over_box_scale(cropped):
+    import json
+
+    info = json.loads((cropped / "crop_info.json").read_text())
+    dataset = BOPObjectDataset(cropped, "train_pbr", 1, min_visib_fract=0.0)
+    assert info["size"] == 64 and info["box"].startswith("bbox_visib")
+    sides = []
+    for scene_id in {s for s, _, _ in dataset.keys()}:
+        gt_info = json.loads((cropped / "train_pbr" / f"{scene_id:06d}" / "scene_gt_info.json").read_text())
+        sides += [max(e[0]["bbox_visib"][2:]) + 1 for e in gt_info.values()]
+    assert np.median(sides) == pytest.approx(64 / 1.5, rel=0.25)  # objects 1 and 2 chose the focal together
+
+
+def test_the_cli_writes_a_new_dataset_and_refuses_a_folder_with_files(source, tmp_path, capsys):
+    assert main(["crop", str(source), str(tmp_path / "c"), "--objects", "1", "--size", "32"]) == 0
+    assert len(BOPObjectDataset(tmp_path / "c", "test", 1, min_visib_fract=0.0)) > 0
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "keep.txt").write_text("mine")
+    assert main(["crop", str(source), str(tmp_path / "full"), "--objects", "1"]) == 2
+    assert "is not an empty folder" in capsys.readouterr().err
+    assert (tmp_path / "full" / "keep.txt").read_text() == "mine"
+
+
+def test_bad_specs_are_refused_with_the_argument_named():
+    with pytest.raises(ValueError, match="size=4"):
+        CropSpec(size=4)
+    with pytest.raises(ValueError, match="box_scale=0.5"):
+        CropSpec(box_scale=0.5)
+    with pytest.raises(ValueError, match="focal=-1"):
+        CropSpec(focal=-1.0)
