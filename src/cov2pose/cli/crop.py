@@ -10,7 +10,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", metavar="SOURCE", help="the BOP dataset root to crop")
     parser.add_argument("out", metavar="OUT", help="the cropped dataset to write (a new or empty folder)")
     parser.add_argument(
-        "--objects", nargs="+", type=int, required=True, metavar="ID", help="object ids to crop around"
+        "--objects", nargs="+", type=int, default=None, metavar="ID", help="object ids to crop around"
     )
     parser.add_argument(
         "--splits",
@@ -34,8 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--uncrop",
         metavar="RESULTS_CSV",
         default=None,
-        help="instead of cropping: map this results CSV of OUT's test split back to SOURCE's images "
-        "(written next to it with the suffix _uncropped)",
+        help="instead of cropping: map this results CSV of OUT's test split (the last of --splits) back to "
+        "SOURCE's images (written next to it with the suffix _uncropped)",
     )
 
 
@@ -52,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
         uncrop_results(csv, args.out, target, split=args.splits[-1])
         print(f"wrote {target}: the poses of {csv} in the images and cameras of {args.source}")
         return 0
+    if not args.objects:
+        raise ValueError("--objects: expected the ids of the objects to crop around, e.g. --objects 1")
     spec = CropSpec(size=args.size, focal=args.focal, box_scale=args.box_scale)
     out = crop_dataset(args.source, args.out, args.splits, args.objects, spec, progress=not args.no_progress)
     print(f"wrote a cropped BOP dataset to {out} (boxes: ground-truth bbox_visib; see {out}/crop_info.json)")
