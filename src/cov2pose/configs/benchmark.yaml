@@ -57,7 +57,7 @@ optim:
   schedule: cosine
 trainer:
   out_dir: cov2pose-benchmark/run
-  max_epochs: 8  # ~25 of the 30 training minutes per object on a 2-core CPU (190 s an epoch), caching the rest
+  max_epochs: 8  # 25 min per object at 190 s an epoch (the 2-core CPU of docs/RECIPE.md); 2x slower CPUs need 52
   batch_size: 32
   accelerator: cpu
   log_every_n_steps: 20
