@@ -192,6 +192,12 @@ def test_the_cli_writes_a_new_dataset_and_refuses_a_folder_with_files(source, tm
     assert (tmp_path / "full" / "keep.txt").read_text() == "mine"
 
 
+def test_objects_without_instances_are_refused_by_name(source, tmp_path):
+    with pytest.raises(ValueError, match=r"train_pbr: no instance of objects \[7\]"):
+        crop_dataset(source, tmp_path / "none", ["train_pbr", "test"], [7])
+    assert not (tmp_path / "none").exists()
+
+
 def test_bad_specs_are_refused_with_the_argument_named():
     with pytest.raises(ValueError, match="size=4"):
         CropSpec(size=4)

@@ -203,6 +203,11 @@ def crop_dataset(
         raise FileExistsError(f"{out}: exists and is not an empty folder; cov2pose crop writes a new dataset")
     plans = {split: _split_crops(source, split, obj_ids, spec.min_visib_fract) for split in splits}
     first = [c for crops in plans[splits[0]].values() for c in crops]
+    if not first:
+        raise ValueError(
+            f"{source / splits[0]}: no instance of objects {list(obj_ids)} with a visible box "
+            f"(visib_fract >= {spec.min_visib_fract}); check --objects and --splits"
+        )
     focal = spec.focal or focal_for_boxes(first, spec.size, spec.box_scale)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
