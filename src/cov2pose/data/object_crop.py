@@ -133,6 +133,7 @@ class _Crop:
     t: np.ndarray
     visib_fract: float
     K: np.ndarray
+    image: Path  # the source image (rgb/ or gray/)
     box: tuple[float, float, float, float]  # bbox_visib x, y, w, h (BOP: w = x_max - x_min)
 
     @property
@@ -167,10 +168,18 @@ def _scene_crops(scene_dir: Path, obj_ids: Sequence[int], min_visib_fract: float
                 inst.t,
                 inst.visib_fract,
                 scene.cam_K[inst.im_id],
+                _image_of(scene, inst.im_id),
                 (float(box[0]), float(box[1]), float(box[2]), float(box[3])),
             )
         )
     return crops
+
+
+def _image_of(scene, im_id: int) -> Path:
+    path = scene.image_path(im_id)
+    if path is None:
+        raise FileNotFoundError(f"{scene.scene_dir}: no rgb/ or gray/ image {im_id:06d}")
+    return path
 
 
 def focal_for_boxes(crops: Sequence[_Crop], size: int, box_scale: float) -> float:
@@ -312,7 +321,7 @@ def _write_images(src_dir, dst_dir, name, crop: _Crop, K_v, R_v, size: int, dept
     from cov2pose.data.base import read_mask, read_rgb
 
     H = source_to_virtual_homography(crop.K, K_v, R_v)
-    rgb_path = _source_image(src_dir, crop.im_id)
+    rgb_path = crop.image
     rgb = warp_to_virtual(read_rgb(rgb_path), H, size)
     suffix = rgb_path.suffix.lower()
     (write_jpg if suffix in (".jpg", ".jpeg") else write_png)(dst_dir / "rgb" / f"{name}{suffix}", rgb)
@@ -331,15 +340,6 @@ def _write_images(src_dir, dst_dir, name, crop: _Crop, K_v, R_v, size: int, dept
         depth_v = warp_depth(depth.astype(np.float64) * depth_scale, crop.K, K_v, R_v, size)
         write_png(dst_dir / "depth" / f"{name}.png", np.round(depth_v / depth_scale).astype(np.uint16))
     return masks
-
-
-def _source_image(scene_dir: Path, im_id: int) -> Path:
-    for sub in ("rgb", "gray"):
-        for ext in (".png", ".jpg", ".jpeg"):
-            path = scene_dir / sub / f"{im_id:06d}{ext}"
-            if path.is_file():
-                return path
-    raise FileNotFoundError(f"{scene_dir}: no rgb/{im_id:06d}.png or .jpg")
 
 
 def uncrop_results(
