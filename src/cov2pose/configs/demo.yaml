@@ -59,7 +59,6 @@ trainer:
   accelerator: cpu
   log_every_n_steps: 10
 demo:
-  quick:  # `cov2pose demo --quick`: a fifth of the images, one more epoch (checks the pipeline, low accuracy)
-    - synth.n_train=1000
-    - synth.n_test=100
-    - trainer.max_epochs=4
+  quick:  # `cov2pose demo --quick`: 300 + 50 images (checks the pipeline in ~1 minute; ~0% ADD(-S))
+    - synth.n_train=300
+    - synth.n_test=50
