@@ -27,7 +27,7 @@ class _Network(torch.nn.Module):
         self.reeig_layers = []
 
 
-def _module(kind, points=None, symmetric=False, symmetries=None):
+def _module(kind, points=None, symmetric=False, symmetries=None, translation_weight=1.0):
     normalizer = TranslationNormalizer(t_min=[-50.0, -50.0, 300.0], t_range=[100.0, 100.0, 200.0])
     return PoseLitModule(
         _Network(),
@@ -39,6 +39,7 @@ def _module(kind, points=None, symmetric=False, symmetries=None):
         loss_kind=kind,
         symmetries=symmetries,
         loss_weight=0.0,
+        translation_weight=translation_weight,
     )
 
 
@@ -92,6 +93,26 @@ def test_point_loss_is_add_or_adi_over_the_diameter(symmetric):
     args = (R.double().numpy(), t_mm, R_gt.double().numpy(), t_gt.double().numpy(), points.double().numpy())
     expected = (adi_batch if symmetric else add_batch)(*args).mean() / 80.0
     assert parts["points"].item() == pytest.approx(expected, rel=1e-4)
+
+
+@pytest.mark.parametrize("kind", ["pose", "symmetric"])
+def test_translation_weight_scales_the_normalised_translation_error(kind):
+    R_gt = random_rotation(2, generator=torch.Generator().manual_seed(4))
+    t_gt = torch.tensor([[0.0, 0.0, 400.0]] * 2)  # normalised: (0.5, 0.5, 0.5)
+    t_norm = torch.tensor([[0.5, 0.8, 0.5], [0.5, 0.5, 0.1]])  # 0.3 and 0.4 off: mean 0.35
+    batch = _batch(R_gt @ _about_z(0.2), t_norm, R_gt, t_gt)
+    symmetries = {"discrete": [], "axis": None}
+    _, parts = _module(kind, symmetries=symmetries, translation_weight=3.0)._loss(batch)
+    assert parts["translation"].item() == pytest.approx(0.35, abs=1e-5)
+    assert parts["rotation"].item() == pytest.approx(0.2, abs=1e-4)
+    assert parts["loss"].item() == pytest.approx(0.2 + 3.0 * 0.35, abs=1e-4)
+
+
+def test_the_config_carries_the_translation_weight_and_defaults_to_the_papers():
+    assert load_config("lmo").loss.translation_weight == 1.0
+    assert load_config("benchmark", ["loss.translation_weight=4"]).loss.translation_weight == 4.0
+    with pytest.raises(ValueError, match="loss.translation_weight=-1"):
+        load_config("benchmark", ["loss.translation_weight=-1"])
 
 
 def test_the_point_loss_needs_model_points():

@@ -48,6 +48,19 @@ def test_pose_loss_parts_equal_independent_computations(dtype):
     assert all(v.ndim == 0 and v.dtype == dtype for v in out.values())
 
 
+def test_translation_weight_scales_only_the_translation_term():
+    R, t, u, v, R_gt, t_gt = predictions(6, 3, torch.float64)
+    paper = pose_loss(R, t, u, v, R_gt, t_gt, weight=0.1)
+    weighted = pose_loss(R, t, u, v, R_gt, t_gt, weight=0.1, translation_weight=4.0)
+    for part in ("rotation", "translation", "regularizer"):  # logged unweighted, as before
+        torch.testing.assert_close(weighted[part], paper[part])
+    expected = paper["rotation"] + 4.0 * paper["translation"] + 0.1 * paper["regularizer"]
+    torch.testing.assert_close(weighted["loss"], expected)
+    torch.testing.assert_close(
+        paper["loss"], paper["rotation"] + paper["translation"] + 0.1 * paper["regularizer"]
+    )
+
+
 def test_default_weight_is_paper_lambda():
     R, t, u, v, R_gt, t_gt = predictions(4, 1, torch.float64)
     out = pose_loss(R, t, u, v, R_gt, t_gt)

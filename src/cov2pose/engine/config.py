@@ -142,6 +142,10 @@ class LossConfig(Section):
     other loss; ADD for an object without symmetries)."""
     weight: NonNegative = 1e-3
     """Lambda of the orthonormality regulariser (eq. 10)."""
+    translation_weight: NonNegative = 1.0
+    """Factor of eq. 10's translation term ("pose", "symmetric"; 1 in the paper): the rotation term is in
+    radians, the translation in units of the training split's range per axis, so this sets their exchange
+    rate (docs/RECIPE.md, section 1: on the benchmark the translation is what fails ADD(-S))."""
 
 
 class OptimConfig(Section):

@@ -52,8 +52,10 @@ def pose_loss(
     t_gt: torch.Tensor,
     weight: float = 1e-3,
     rotation_error: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] = geodesic_distance,
+    translation_weight: float = 1.0,
 ) -> dict[str, torch.Tensor]:
-    """Eq. 10: geodesic(R, R_gt) + |t - t_gt|_2 + weight * (<u,v>^2 + (|u|-1)^2 + (|v|-1)^2).
+    """Eq. 10: geodesic(R, R_gt) + |t - t_gt|_2 + weight * (<u,v>^2 + (|u|-1)^2 + (|v|-1)^2), the translation
+    term optionally scaled by ``translation_weight`` (1 in the paper).
 
     Args:
         R: (..., 3, 3) predicted rotation (from :func:`decode_pose`).
@@ -64,17 +66,19 @@ def pose_loss(
         weight: the regulariser factor lambda (1e-3 in the paper).
         rotation_error: (R, R_gt) -> (...) radians; e.g. a symmetry-aware distance (the pilot's
             :func:`~cov2pose.pose.symmetric_geodesic_distance`) instead of the geodesic distance.
+        translation_weight: the factor of the translation term: the geodesic is in radians, the translation
+            in the normaliser's unit (the training range), so 1 sets an exchange rate between the two.
 
     Returns:
         dict of scalar tensors, each a mean over all batch elements: ``"rotation"`` (radians),
-        ``"translation"``, ``"regularizer"`` (unweighted) and ``"loss"`` = rotation + translation
-        + weight * regularizer.
+        ``"translation"``, ``"regularizer"`` (both unweighted) and ``"loss"`` = rotation
+        + translation_weight * translation + weight * regularizer.
     """
     rotation = rotation_error(R, R_gt).mean()
     translation = translation_error(t, t_gt).mean()
     regularizer = orthonormality_regularizer(u, v).mean()
     return {
-        "loss": rotation + translation + weight * regularizer,
+        "loss": rotation + translation_weight * translation + weight * regularizer,
         "rotation": rotation,
         "translation": translation,
         "regularizer": regularizer,
@@ -136,6 +140,7 @@ class LossOptions:
     Args:
         normalizer: the training split's :class:`TranslationNormalizer`; the network predicts normalised t.
         weight: lambda of eq. 10, the factor of the 6D orthonormality regulariser (1e-3 in the paper).
+        translation_weight: the factor of eq. 10's translation term (1 in the paper; "pose", "symmetric").
         symmetry_rotations: (K, 3, 3) discrete symmetries of the object, K >= 0 ("symmetric").
         symmetry_axis: (3,) axis of a continuous symmetry, or None ("symmetric").
         points: (P, 3) model points in t's unit ("points").
@@ -145,6 +150,7 @@ class LossOptions:
 
     normalizer: TranslationNormalizer
     weight: float = 1e-3
+    translation_weight: float = 1.0
     symmetry_rotations: torch.Tensor | None = None
     symmetry_axis: torch.Tensor | None = None
     points: torch.Tensor | None = None
@@ -161,7 +167,16 @@ def _paper(prediction, target, options: LossOptions) -> dict[str, torch.Tensor]:
     """Eq. 10 on the normalised translation."""
     R, t = prediction["R"], prediction["t"]
     R_gt, t_gt = target["R"].to(R.dtype), options.normalizer.normalize(target["t"]).to(t.dtype)
-    return pose_loss(R, t, prediction["u"], prediction["v"], R_gt, t_gt, weight=options.weight)
+    return pose_loss(
+        R,
+        t,
+        prediction["u"],
+        prediction["v"],
+        R_gt,
+        t_gt,
+        options.weight,
+        translation_weight=options.translation_weight,
+    )
 
 
 def _symmetric(prediction, target, options: LossOptions) -> dict[str, torch.Tensor]:
@@ -171,7 +186,9 @@ def _symmetric(prediction, target, options: LossOptions) -> dict[str, torch.Tens
     error = partial(
         symmetric_geodesic_distance, symmetries=options.symmetry_rotations, axis=options.symmetry_axis
     )
-    return pose_loss(R, t, prediction["u"], prediction["v"], R_gt, t_gt, options.weight, error)
+    return pose_loss(
+        R, t, prediction["u"], prediction["v"], R_gt, t_gt, options.weight, error, options.translation_weight
+    )
 
 
 def _points(prediction, target, options: LossOptions) -> dict[str, torch.Tensor]:
@@ -202,7 +219,8 @@ def _without_6d(prediction, target, options: LossOptions) -> dict[str, torch.Ten
     R, t = prediction["R"], prediction["t"]
     rotation = geodesic_distance(R, target["R"].to(R.dtype)).mean()
     translation = translation_error(t, options.normalizer.normalize(target["t"]).to(t.dtype)).mean()
-    return {"loss": rotation + translation, "rotation": rotation, "translation": translation}
+    loss = rotation + options.translation_weight * translation
+    return {"loss": loss, "rotation": rotation, "translation": translation}
 
 
 LOSSES: dict[str, Loss] = {

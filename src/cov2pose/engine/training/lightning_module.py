@@ -73,6 +73,7 @@ class PoseLitModule(pl.LightningModule):
         loss_kind: the training loss, a ``cov2pose.pose.LOSSES`` key (``cov2pose.models.heads.head_loss`` maps
             the config's ``loss.kind`` and head to it).
         loss_weight: lambda of eq. 10, the weight of the 6D regulariser (the config's ``loss.weight``).
+        translation_weight: the factor of eq. 10's translation term (``loss.translation_weight``).
         symmetries: the object's symmetry rotations ``{"discrete": [3 x 3], "axis": [3] or None}`` (for
             ``loss_kind="symmetric"``).
         card: the :class:`ModelCard` of the run (network, object, data, config); with the normaliser and
@@ -97,6 +98,7 @@ class PoseLitModule(pl.LightningModule):
         loss_kind: str = "pose",
         symmetries: dict[str, Any] | None = None,
         loss_weight: float = 1e-3,
+        translation_weight: float = 1.0,
     ):
         super().__init__()
         self.model = model
@@ -113,6 +115,7 @@ class PoseLitModule(pl.LightningModule):
         self.loss_kind = loss_kind
         self.loss = training_loss(loss_kind)
         self.loss_weight = float(loss_weight)
+        self.translation_weight = float(translation_weight)
         discrete, axis = symmetry_tensors(symmetries)
         self.register_buffer("symmetry_rotations", discrete, persistent=False)
         self.register_buffer("symmetry_axis", axis, persistent=False)  # None: no continuous symmetry
@@ -134,6 +137,7 @@ class PoseLitModule(pl.LightningModule):
         return LossOptions(
             normalizer=self.normalizer,
             weight=self.loss_weight,
+            translation_weight=self.translation_weight,
             symmetry_rotations=self.symmetry_rotations,
             symmetry_axis=self.symmetry_axis,
             points=self.points,

@@ -335,6 +335,7 @@ def build_module(cfg: Config, obj_id: int, model, datamodule, split) -> PoseLitM
         split=split,
         loss_kind=head_loss(cfg.loss.kind, cfg.model.head),
         loss_weight=cfg.loss.weight,
+        translation_weight=cfg.loss.translation_weight,
         symmetries=symmetries,
     )
 
