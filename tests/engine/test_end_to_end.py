@@ -17,7 +17,8 @@ from cov2pose.engine.checkpoint import load_state_dict, read_card
 from cov2pose.engine.config import apply_overrides
 from cov2pose.engine.inference.evaluation import evaluate
 from cov2pose.engine.inference.prediction import predict
-from cov2pose.engine.training.run import train
+from cov2pose.engine.training.run import logged_versions, train
+from cov2pose.viz import read_metrics_csv, read_resumed_metrics_csvs
 
 
 def _test_images(root):
@@ -125,6 +126,22 @@ def test_resumed_run_continues_where_it_stopped(tiny_cfg, tmp_path):
     assert meta_split.global_step == meta_full.global_step > 0
     for key, value in state_full.items():
         torch.testing.assert_close(state_split[key], value, rtol=1e-5, atol=1e-6, msg=key)
+    # the resumed run's curves join both of its logged versions: the same validation steps as the full run's
+    versions = logged_versions(second.run_dir / "logs" / "csv" / "version_1")
+    assert [v.parent.name for v in versions] == ["version_0", "version_1"]
+    full_log = full.run_dir / "logs" / "csv" / "version_0" / "metrics.csv"
+    expected_steps = [step for step, _ in read_metrics_csv(full_log)["val/loss"]]
+    assert [step for step, _ in read_resumed_metrics_csvs(versions)["val/loss"]] == expected_steps
+    assert len(expected_steps) == 2
+
+
+def test_logged_versions_are_the_current_one_and_those_before_it_in_numeric_order(tmp_path):
+    for number in (0, 1, 2, 3, 10, 11):
+        (tmp_path / f"version_{number}").mkdir()
+        if number != 3:  # a version that logged nothing
+            (tmp_path / f"version_{number}" / "metrics.csv").write_text("epoch,step\n")
+    names = [p.parent.name for p in logged_versions(tmp_path / "version_10")]
+    assert names == ["version_0", "version_1", "version_2", "version_10"]
 
 
 def test_resume_with_another_network_is_refused_and_leaves_the_run_alone(tiny_cfg, tmp_path, capsys):

@@ -3,7 +3,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cov2pose.viz import plot_accuracy_curves, plot_training_curves, read_metrics_csv
+from cov2pose.viz import (
+    plot_accuracy_curves,
+    plot_training_curves,
+    read_metrics_csv,
+    read_resumed_metrics_csvs,
+)
 
 
 def _write_metrics(path):
@@ -28,6 +33,24 @@ def test_training_curves_png(tmp_path):
     _write_metrics(csv_path)
     out = plot_training_curves(csv_path, tmp_path / "curves.png", title="t")
     assert out.stat().st_size > 5000
+
+
+def test_a_resumed_runs_versions_join_where_the_resumed_one_starts(tmp_path):
+    first, second = tmp_path / "v0.csv", tmp_path / "v1.csv"
+    # interrupted at step 7 of an epoch that began at step 5; the resumed run redoes it from step 5
+    first.write_text(
+        "epoch,step,train/loss,val/add_s\n" + "".join(f"0,{s},{s},\n" for s in range(8)) + "0,4,,40\n"
+    )
+    second.write_text(
+        "epoch,step,train/loss,val/add_s\n" + "".join(f"1,{s},{100 + s},\n" for s in range(5, 10))
+    )
+    series = read_resumed_metrics_csvs([first, second])
+    assert series["train/loss"] == [(s, float(s)) for s in range(5)] + [(s, 100.0 + s) for s in range(5, 10)]
+    assert series["val/add_s"] == [(4, 40.0)]  # kept: logged before the resumed run's first step
+    out = plot_training_curves([first, second], tmp_path / "curves.png")
+    assert out.stat().st_size > 5000
+    # a later run that starts again from step 0 replaces the earlier one entirely
+    assert read_resumed_metrics_csvs([second, first])["train/loss"] == read_metrics_csv(first)["train/loss"]
 
 
 def test_training_curves_without_metrics_is_an_error(tmp_path):

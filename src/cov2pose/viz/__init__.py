@@ -11,7 +11,7 @@ from .boxes import (
     draw_pose_boxes,
     save_pose_visualisation,
 )
-from .curves import plot_accuracy_curves, plot_training_curves, read_metrics_csv
+from .curves import plot_accuracy_curves, plot_training_curves, read_metrics_csv, read_resumed_metrics_csvs
 
 __all__ = [
     "BLUE",
@@ -25,5 +25,6 @@ __all__ = [
     "plot_accuracy_curves",
     "plot_training_curves",
     "read_metrics_csv",
+    "read_resumed_metrics_csvs",
     "save_pose_visualisation",
 ]

@@ -54,10 +54,28 @@ def read_metrics_csv(path: str | Path) -> dict[str, list[tuple[int, float]]]:
     return dict(series)
 
 
-def plot_training_curves(metrics_csv: str | Path, out_png: str | Path, title: str | None = None) -> Path:
-    """Loss parts, validation loss and ADD(-S), learning rates and ReEig lifted fractions over steps."""
+def read_resumed_metrics_csvs(paths: Sequence[str | Path]) -> dict[str, list[tuple[int, float]]]:
+    """The ``metrics.csv`` files of one run in the order they were written (a resumed run logs a new
+    version): each file's points from the first step of the next file on are dropped (the interrupted
+    epoch, which the resumed run did again from its last checkpoint)."""
+    parts = [read_metrics_csv(p) for p in paths]
+    merged: dict[str, list[tuple[int, float]]] = defaultdict(list)
+    for i, series in enumerate(parts):
+        later_steps = [step for part in parts[i + 1 :] for points in part.values() for step, _ in points]
+        cut = min(later_steps, default=math.inf)
+        for key, points in series.items():
+            merged[key] += [(step, value) for step, value in points if step < cut]
+    return {key: points for key, points in merged.items() if points}
+
+
+def plot_training_curves(
+    metrics_csv: str | Path | Sequence[str | Path], out_png: str | Path, title: str | None = None
+) -> Path:
+    """Loss parts, validation loss and ADD(-S), learning rates and ReEig lifted fractions over steps, from one
+    ``metrics.csv`` or from the versions of a resumed run (:func:`read_resumed_metrics_csvs`)."""
     plt = pyplot()
-    series = read_metrics_csv(metrics_csv)
+    paths = [metrics_csv] if isinstance(metrics_csv, (str, Path)) else list(metrics_csv)
+    series = read_resumed_metrics_csvs(paths)
     panels = [
         ("loss", [k for k in series if k.startswith("train/") and not k.endswith("_step")], "log"),
         ("validation", [k for k in series if k.startswith("val/") and "add" not in k], "log"),
@@ -67,7 +85,7 @@ def plot_training_curves(metrics_csv: str | Path, out_png: str | Path, title: st
     ]
     panels = [p for p in panels if p[1]]
     if not panels:
-        raise ValueError(f"{metrics_csv}: no train/, val/, lr/ or reeig/ metrics to plot")
+        raise ValueError(f"{paths[-1]}: no train/, val/, lr/ or reeig/ metrics to plot")
     cols = min(3, len(panels))
     rows = math.ceil(len(panels) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.3 * rows), squeeze=False)

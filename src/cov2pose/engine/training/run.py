@@ -547,16 +547,30 @@ def train_object(cfg: Config, obj_id: int, extra_callbacks: list[pl.Callback] | 
     )
 
 
+def logged_versions(log_dir: Path) -> list[Path]:
+    """The ``metrics.csv`` of ``log_dir`` (``.../version_N``) and of the versions before it, oldest first:
+    a run resumed k times logged k + 1 versions, and its curves need them all."""
+
+    def number(folder: Path) -> int:
+        suffix = folder.name.removeprefix("version_")
+        return int(suffix) if suffix.isdigit() else -1
+
+    current = number(log_dir)
+    versions = [v for v in log_dir.parent.glob("version_*") if 0 <= number(v) <= current]
+    return [v / "metrics.csv" for v in sorted(versions, key=number) if (v / "metrics.csv").is_file()]
+
+
 def _plot_curves(trainer: pl.Trainer, run_dir: Path) -> None:
     from cov2pose.viz import plot_training_curves
 
     for logger in trainer.loggers:
         if logger.log_dir is None:  # a logger that writes no files
             continue
-        metrics = Path(logger.log_dir) / "metrics.csv"
-        if metrics.is_file():
+        if (Path(logger.log_dir) / "metrics.csv").is_file():
             try:
-                plot_training_curves(metrics, run_dir / "curves.png", title=run_dir.name)
+                plot_training_curves(
+                    logged_versions(Path(logger.log_dir)), run_dir / "curves.png", title=run_dir.name
+                )
             except ValueError as exc:  # e.g. no step logged in a tiny run
                 print(f"cov2pose: no training curves: {exc}", file=sys.stderr)
             return
