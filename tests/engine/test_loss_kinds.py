@@ -113,6 +113,18 @@ def test_the_config_carries_the_translation_weight_and_defaults_to_the_papers():
     assert load_config("benchmark", ["loss.translation_weight=4"]).loss.translation_weight == 4.0
     with pytest.raises(ValueError, match="loss.translation_weight=-1"):
         load_config("benchmark", ["loss.translation_weight=-1"])
+    assert (
+        load_config("lmo", ["model.head=euler_spd", "loss.translation_weight=2"]).loss.translation_weight == 2
+    )
+
+
+@pytest.mark.parametrize(
+    "overrides", [["loss.kind=points"], ["model.head=log_tangent"]], ids=["point loss", "log-tangent loss"]
+)
+def test_a_translation_weight_for_a_loss_without_that_term_is_refused(overrides):
+    with pytest.raises(ValueError, match="loss.translation_weight=3 weighs eq. 10's translation term"):
+        load_config("lmo", [*overrides, "loss.translation_weight=3"])
+    load_config("lmo", overrides)  # the default weight is fine
 
 
 def test_the_point_loss_needs_model_points():

@@ -26,7 +26,7 @@ from cov2pose.data.bop_io import (
 )
 from cov2pose.data.bop_objects import symmetric_ids_from_models_info
 from cov2pose.data.results import read_results_csv
-from cov2pose.metrics.pose_errors import add_s_error_batch
+from cov2pose.metrics.pose_errors import accuracy_percent, add_s_correct_batch
 
 PARTS = ("estimate", "rotation only", "translation only", "x, y only", "depth only")
 
@@ -44,11 +44,10 @@ def recall_by_pose_part(
     variants = dict(
         zip(PARTS, ((R_est, t_est), (R_est, t_gt), (R_gt, t_est), (R_gt, t_xy), (R_gt, t_z)), strict=True)
     )
-    recalls = {}
-    for name, (R, t) in variants.items():
-        errors = add_s_error_batch(R, t, R_gt, t_gt, points, symmetric)
-        recalls[name] = 100.0 * float(np.mean(errors < 0.1 * diameter))
-    return recalls
+    return {
+        name: accuracy_percent(add_s_correct_batch(R, t, R_gt, t_gt, points, diameter, symmetric))
+        for name, (R, t) in variants.items()
+    }
 
 
 def matched_poses(

@@ -143,9 +143,10 @@ class LossConfig(Section):
     weight: NonNegative = 1e-3
     """Lambda of the orthonormality regulariser (eq. 10)."""
     translation_weight: NonNegative = 1.0
-    """Factor of eq. 10's translation term ("pose", "symmetric"; 1 in the paper): the rotation term is in
-    radians, the translation in units of the training split's range per axis, so this sets their exchange
-    rate (docs/RECIPE.md, section 1: on the benchmark the translation is what fails ADD(-S))."""
+    """Factor of eq. 10's translation term ("pose", "symmetric", the Euler head's; 1 in the paper; refused
+    with the point loss and ablation C's log-tangent loss, which have none): the rotation term is in radians,
+    the translation in units of the training split's range per axis, so this sets their exchange rate
+    (docs/RECIPE.md, section 1: on the benchmark the translation is what fails ADD(-S))."""
 
 
 class OptimConfig(Section):
@@ -274,6 +275,13 @@ class Config(Section):
             raise ValueError(
                 f"loss.kind={self.loss.kind!r} needs a head that decodes the 6D rotation; "
                 f"model.head={self.model.head!r} trains on its own loss (use loss.kind=pose)"
+            )
+        if self.loss.translation_weight != 1.0 and (
+            self.loss.kind == "points" or OWN_LOSSES.get(self.model.head) == "log_tangent"
+        ):
+            raise ValueError(
+                f"loss.translation_weight={self.loss.translation_weight:g} weighs eq. 10's translation term, "
+                f"which loss.kind={self.loss.kind!r} with model.head={self.model.head!r} does not have"
             )
         if self.loss.kind != "pose" and self.data.kind != "bop":
             raise ValueError(f"loss.kind={self.loss.kind!r} needs object models (data.kind=bop)")

@@ -59,10 +59,12 @@ def read_resumed_metrics_csvs(paths: Sequence[str | Path]) -> dict[str, list[tup
     version): each file's points from the first step of the next file on are dropped (the interrupted
     epoch, which the resumed run did again from its last checkpoint)."""
     parts = [read_metrics_csv(p) for p in paths]
+    first_steps = [
+        min((s for points in part.values() for s, _ in points), default=math.inf) for part in parts
+    ]
     merged: dict[str, list[tuple[int, float]]] = defaultdict(list)
     for i, series in enumerate(parts):
-        later_steps = [step for part in parts[i + 1 :] for points in part.values() for step, _ in points]
-        cut = min(later_steps, default=math.inf)
+        cut = min(first_steps[i + 1 :], default=math.inf)
         for key, points in series.items():
             merged[key] += [(step, value) for step, value in points if step < cut]
     return {key: points for key, points in merged.items() if points}
