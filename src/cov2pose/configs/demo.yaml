@@ -59,6 +59,7 @@ trainer:
   accelerator: cpu
   log_every_n_steps: 10
 demo:
-  quick:  # `cov2pose demo --quick`: 300 + 50 images (checks the pipeline in ~1 minute; ~0% ADD(-S))
-    - synth.n_train=300
-    - synth.n_test=50
+  quick:  # `cov2pose demo --quick`: 150 + 30 images x 2 epochs (checks the pipeline in under a minute; ~0% ADD(-S))
+    - synth.n_train=150
+    - synth.n_test=30
+    - trainer.max_epochs=2
