@@ -174,7 +174,7 @@ def test_the_focal_length_puts_the_median_box_at_size_over_box_scale(cropped):
 
     info = json.loads((cropped / "crop_info.json").read_text())
     dataset = BOPObjectDataset(cropped, "train_pbr", 1, min_visib_fract=0.0)
-    assert info["size"] == 64 and info["box"].startswith("bbox_visib")
+    assert info["size"] == 64 and all(b.startswith("bbox_visib") for b in info["box"].values())
     sides = []
     for scene_id in {s for s, _, _ in dataset.keys()}:
         gt_info = json.loads((cropped / "train_pbr" / f"{scene_id:06d}" / "scene_gt_info.json").read_text())
@@ -205,3 +205,139 @@ def test_bad_specs_are_refused_with_the_argument_named():
         CropSpec(box_scale=0.5)
     with pytest.raises(ValueError, match="focal=-1"):
         CropSpec(focal=-1.0)
+
+
+def _detections_of_truth(source, shift=(0.0, 0.0), drop=()):
+    """A detections file's entries: every test instance's bbox_visib moved by ``shift`` px, except the
+    (scene, image, object) keys in ``drop``."""
+    import json
+
+    entries = []
+    for scene_dir in sorted((source / "test").iterdir()):
+        gt = json.loads((scene_dir / "scene_gt.json").read_text())
+        info = json.loads((scene_dir / "scene_gt_info.json").read_text())
+        for im_id, instances in gt.items():
+            for inst, inst_info in zip(instances, info[im_id], strict=True):
+                key = (int(scene_dir.name), int(im_id), inst["obj_id"])
+                x, y, w, h = inst_info["bbox_visib"]
+                if key in drop or w <= 0:
+                    continue
+                box = [x + shift[0], y + shift[1], w, h]
+                entries.append(
+                    dict(zip(("scene_id", "image_id", "category_id"), key, strict=True), bbox=box, score=0.9)
+                )
+    return entries
+
+
+def _write(path, content):
+    import json
+
+    path.write_text(json.dumps(content))
+    return path
+
+
+def test_crops_around_the_truths_boxes_as_detections_are_the_ground_truth_crops(source, cropped, tmp_path):
+    det = _write(tmp_path / "det.json", _detections_of_truth(source))
+    again = crop_dataset(
+        source, tmp_path / "det_crops", ["train_pbr", "test"], [1, 2], CropSpec(size=64), True, det
+    )
+    for obj_id in (1, 2):
+        ours = BOPObjectDataset(again, "test", obj_id, min_visib_fract=0.0)
+        theirs = BOPObjectDataset(cropped, "test", obj_id, min_visib_fract=0.0)
+        for got, expected in zip(ours.poses(), theirs.poses(), strict=True):
+            np.testing.assert_allclose(got, expected, atol=1e-9)
+    import json
+
+    info = json.loads((again / "crop_info.json").read_text())
+    assert info["box"]["test"].startswith("detections of") and info["box"]["train_pbr"].startswith(
+        "bbox_visib"
+    )
+    assert info["targets_without_detection"] == {}
+
+
+def test_a_shifted_detection_moves_the_crop_and_the_pose_follows_the_image(source, tmp_path):
+    import json
+
+    det = _write(tmp_path / "det.json", _detections_of_truth(source, shift=(6.0, -4.0)))
+    out = crop_dataset(source, tmp_path / "shifted", ["test"], [1], CropSpec(size=64, focal=120.0), True, det)
+    scene = load_scene(out / "test" / "000000", obj_id=1)
+    provenance = json.loads((out / "test" / "000000" / "crop_scene_info.json").read_text())
+    truth = json.loads((source / "test" / "000000" / "scene_gt_info.json").read_text())
+    points = load_model_points(out, 1)
+    from cov2pose.data.base import read_mask
+
+    for inst in scene.instances:
+        entry = provenance[str(inst.im_id)]
+        x, y, w, h = truth[str(entry["im_id"])][entry["gt_id"]]["bbox_visib"]
+        assert entry["box"] == [x + 6.0, y - 4.0, w, h]
+        uvw = (points @ inst.R.T + inst.t) @ scene.cam_K[inst.im_id].T
+        centre = (uvw[:, :2] / uvw[:, 2:]).mean(0)
+        assert (
+            centre[0] < 32 - 1.0 and centre[1] > 32 + 0.5
+        )  # the box moved right and up: the object left, down
+        mask = read_mask(scene.scene_dir / "mask" / f"{inst.im_id:06d}_000000.png")
+        assert _covered(cv2_dilate(mask), uvw, (0, 0)) > 0.995  # image and pose still agree
+
+
+def cv2_dilate(mask):
+    import cv2
+
+    return cv2.dilate(mask, np.ones((3, 3), np.uint8))
+
+
+def test_targets_without_a_detection_get_no_image_and_are_recorded(source, tmp_path, capsys):
+    det = _write(tmp_path / "det.json", _detections_of_truth(source, drop={(0, 1, 1)}))
+    out = tmp_path / "missed"
+    assert main(["crop", str(source), str(out), "--objects", "1", "--size", "32", "--splits", "test",
+                 "--focal", "60", "--detections", str(det), "--no-progress"]) == 0  # fmt: skip
+    printed = capsys.readouterr().out
+    assert "test: 1 targets have no detection" in printed and "detections of" in printed
+    from cov2pose.data.object_crop import crop_provenance
+
+    boxes, missed = crop_provenance(out, "test")
+    assert boxes.startswith("detections of") and missed == {1: 1}
+    assert (
+        len(BOPObjectDataset(out, "test", 1, min_visib_fract=0.0))
+        == len(BOPObjectDataset(source, "test", 1, min_visib_fract=0.0)) - 1
+    )
+    assert crop_provenance(source, "test") == (None, {})  # not a cropped dataset
+
+
+def test_jitter_moves_training_boxes_within_its_fraction_reproducibly(source, tmp_path):
+    import json
+
+    def boxes(out):
+        found = {}
+        for split in ("train_pbr", "test"):
+            for scene_dir in sorted((out / split).iterdir()):
+                provenance = json.loads((scene_dir / "crop_scene_info.json").read_text())
+                for entry in provenance.values():
+                    found[(split, scene_dir.name, entry["im_id"], entry["gt_id"])] = np.array(entry["box"])
+        return found
+
+    spec = CropSpec(size=32, focal=60.0, jitter=0.2, seed=3)
+    plain = boxes(
+        crop_dataset(source, tmp_path / "a", ["train_pbr", "test"], [1], CropSpec(size=32, focal=60.0))
+    )
+    first = boxes(crop_dataset(source, tmp_path / "b", ["train_pbr", "test"], [1], spec))
+    second = boxes(crop_dataset(source, tmp_path / "c", ["train_pbr", "test"], [1], spec))
+    other = boxes(
+        crop_dataset(source, tmp_path / "d", ["train_pbr", "test"], [1], CropSpec(32, 60.0, jitter=0.2))
+    )
+    moves = []
+    for key, box in plain.items():
+        moved = first[key] - box
+        np.testing.assert_array_equal(first[key], second[key])
+        np.testing.assert_array_equal(moved[2:], 0.0)  # the size is kept: the focal length fixes the scale
+        if key[0] == "test":
+            np.testing.assert_array_equal(moved, 0.0)
+        else:
+            assert (np.abs(moved[:2]) <= 0.2 * box[2:]).all()
+            moves.append(moved[:2])
+    assert np.abs(moves).max() > 0.0
+    assert any((other[k] != first[k]).any() for k in plain if k[0] == "train_pbr")  # the seed decides
+
+
+def test_jitter_outside_a_fraction_of_the_box_is_refused():
+    with pytest.raises(ValueError, match="jitter=0.7"):
+        CropSpec(jitter=0.7)

@@ -29,6 +29,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--box-scale", type=float, default=1.5, help="crop side / median box side (default 1.5)"
     )
+    parser.add_argument(
+        "--detections",
+        metavar="JSON",
+        default=None,
+        help="a BOP detections file ([{scene_id, image_id, category_id, bbox, score}]): crop the test splits "
+        "around its boxes instead of the ground truth's (a target without a detection is a miss)",
+    )
+    parser.add_argument(
+        "--jitter",
+        type=float,
+        default=0.0,
+        help="move the training splits' box centres by up to this fraction of the box (default 0)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="the seed of --jitter (default 0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--uncrop",
@@ -40,9 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import json
     from pathlib import Path
 
-    from cov2pose.data.object_crop import CropSpec, crop_dataset, uncrop_results
+    from cov2pose.data.object_crop import CROP_INFO, CropSpec, crop_dataset, uncrop_results
 
     if args.uncrop is not None:
         csv = Path(args.uncrop)
@@ -54,7 +69,19 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.objects:
         raise ValueError("--objects: expected the ids of the objects to crop around, e.g. --objects 1")
-    spec = CropSpec(size=args.size, focal=args.focal, box_scale=args.box_scale)
-    out = crop_dataset(args.source, args.out, args.splits, args.objects, spec, progress=not args.no_progress)
-    print(f"wrote a cropped BOP dataset to {out} (boxes: ground-truth bbox_visib; see {out}/crop_info.json)")
+    spec = CropSpec(
+        size=args.size, focal=args.focal, box_scale=args.box_scale, jitter=args.jitter, seed=args.seed
+    )
+    out = crop_dataset(
+        args.source, args.out, args.splits, args.objects, spec, not args.no_progress, args.detections
+    )
+    info = json.loads((out / CROP_INFO).read_text(encoding="utf-8"))
+    print(f"wrote a cropped BOP dataset to {out}")
+    for split, source in info["box"].items():
+        print(f"  {split} boxes: {source}")
+    for split, missed in info["targets_without_detection"].items():
+        print(
+            f"  {split}: {len(missed)} targets have no detection and no image (listed in {out / CROP_INFO}): "
+            "misses that only the uncropped results CSV, scored on SOURCE, counts"
+        )
     return 0

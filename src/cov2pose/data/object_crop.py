@@ -17,15 +17,20 @@ along the viewing ray, and pixel scores (VSD, MSPD) are in the virtual image's p
 :func:`uncrop_results` maps a results CSV back to the source images and cameras.
 
 The box is each instance's ``bbox_visib`` from ``scene_gt_info.json``: a ground-truth box, the setting of
-a perfect 2D detector, which every result on a cropped dataset has to state.
+a perfect 2D detector, which every result on a cropped dataset has to state; or, for the test splits, a
+detector's box from a BOP detections file (:mod:`cov2pose.data.detections`), a target without a detection
+then being a miss. The training splits' box centres can be jittered (``CropSpec.jitter``) so that the
+network also sees objects off the crop's centre, as a detector's boxes will put them (GDR-Net's dynamic
+zoom-in shifts its training boxes the same way; their scale needs no jitter, the focal length being fixed).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +38,7 @@ import cv2
 import numpy as np
 
 from cov2pose.data.bop_io import list_scene_ids, load_json, load_scene
+from cov2pose.data.detections import Detection, assign_detections, read_detections
 from cov2pose.data.synthetic.bop_writer import bbox_of, dump_json, write_jpg, write_png
 
 CROP_INFO = "crop_info.json"  # at the cropped dataset's root
@@ -105,12 +111,16 @@ class CropSpec:
 
     ``focal`` None: chosen from the first split's boxes so that the median box spans 1 / ``box_scale`` of
     the image (:func:`focal_for_boxes`); every split is then cropped with that one focal length.
+    ``jitter``: the training splits' (``train*``) box centres move by up to ``jitter`` times the box's width
+    and height, uniformly and independently per instance (reproducible from ``seed``).
     """
 
     size: int = 256
     focal: float | None = None
     box_scale: float = 1.5
     min_visib_fract: float = 0.0
+    jitter: float = 0.0
+    seed: int = 0
 
     def __post_init__(self):
         if self.size < 8:
@@ -119,6 +129,8 @@ class CropSpec:
             raise ValueError(f"focal={self.focal}: expected a positive focal length in pixels")
         if not self.box_scale >= 1.0:
             raise ValueError(f"box_scale={self.box_scale}: expected >= 1 (the crop holds the whole box)")
+        if not 0.0 <= self.jitter <= 0.5:
+            raise ValueError(f"jitter={self.jitter}: expected a fraction of the box in [0, 0.5]")
 
 
 @dataclass(frozen=True)
@@ -134,7 +146,7 @@ class _Crop:
     visib_fract: float
     K: np.ndarray
     image: Path  # the source image (rgb/ or gray/)
-    box: tuple[float, float, float, float]  # bbox_visib x, y, w, h (BOP: w = x_max - x_min)
+    box: tuple[float, float, float, float]  # centred on: x, y, w, h (BOP: w = x_max - x_min)
 
     @property
     def centre(self) -> np.ndarray:
@@ -198,19 +210,25 @@ def crop_dataset(
     obj_ids: Sequence[int],
     spec: CropSpec = CropSpec(),
     progress: bool = True,
+    detections: str | os.PathLike | None = None,
 ) -> Path:
     """Write the virtual-camera crops of ``obj_ids`` in ``splits`` of the BOP dataset ``source`` as a BOP
     dataset at ``out`` (a new folder): one image per instance, the same scene ids, the models copied.
 
-    Returns ``out``; ``out/crop_info.json`` records the spec, the focal length used and the source, and each
-    scene's ``crop_scene_info.json`` the source image, annotation and ``R_v`` of every cropped image.
+    ``detections``: a BOP detections JSON whose boxes the test splits (``test*``) are cropped around
+    instead of the ground truth's; a target instance without a detection gets no image (a miss).
+    Returns ``out``; ``out/crop_info.json`` records the spec, the focal length used, the source, where each
+    split's boxes came from and the targets missed, and each scene's ``crop_scene_info.json`` the source
+    image, annotation, box and ``R_v`` of every cropped image.
     """
     import tempfile
 
     source, out = Path(source), Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise FileExistsError(f"{out}: exists and is not an empty folder; cov2pose crop writes a new dataset")
-    plans = {split: _split_crops(source, split, obj_ids, spec.min_visib_fract) for split in splits}
+    detected = None if detections is None else read_detections(detections)
+    planned = {split: _split_crops(source, split, obj_ids, spec, detected) for split in splits}
+    plans = {split: scenes for split, (scenes, _) in planned.items()}
     first = [c for crops in plans[splits[0]].values() for c in crops]
     if not first:
         raise ValueError(
@@ -233,7 +251,8 @@ def crop_dataset(
             "focal": focal,
             "box_scale": spec.box_scale,
             "min_visib_fract": spec.min_visib_fract,
-            "box": "bbox_visib of scene_gt_info.json (ground truth)",
+            "box": {split: box_source(split, spec, detections) for split in splits},
+            "targets_without_detection": {split: missed for split, (_, missed) in planned.items() if missed},
         }
         (staging / CROP_INFO).write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
         if out.exists():
@@ -267,12 +286,57 @@ def _write_splits(source: Path, staging: Path, plans: dict, focal: float, size: 
         dump_json(staging / "test_targets_bop19.json", targets, one_line_entries=False)
 
 
-def _split_crops(source: Path, split: str, obj_ids, min_visib_fract) -> dict[int, list[_Crop]]:
-    scenes = {
-        sid: _scene_crops(source / split / f"{sid:06d}", obj_ids, min_visib_fract)
-        for sid in list_scene_ids(source / split)
-    }
-    return {sid: crops for sid, crops in scenes.items() if crops}
+def box_source(split: str, spec: CropSpec, detections: str | os.PathLike | None) -> str:
+    """Where the boxes of ``split``'s crops come from, in words (crop_info.json, the evaluation report)."""
+    if detections is not None and split.startswith("test"):
+        return f"detections of {Path(detections).resolve()} (the best inst_count per target, by score)"
+    truth = "bbox_visib of scene_gt_info.json (ground truth: a perfect detector)"
+    if spec.jitter and split.startswith("train"):
+        return f"{truth}, centre jittered by up to {spec.jitter} of its width and height (seed {spec.seed})"
+    return truth
+
+
+def _split_crops(
+    source: Path, split: str, obj_ids, spec: CropSpec, detections: Mapping | None
+) -> tuple[dict[int, list[_Crop]], list[dict]]:
+    """The crops of each scene of ``split`` with their boxes, and the targets no detection covers."""
+    scenes, missed = {}, []
+    for sid in list_scene_ids(source / split):
+        crops = _scene_crops(source / split / f"{sid:06d}", obj_ids, spec.min_visib_fract)
+        if detections is not None and split.startswith("test"):
+            crops, lost = _detected_crops(crops, detections)
+            missed += lost
+        elif spec.jitter and split.startswith("train"):
+            crops = [_jittered(crop, spec.jitter, spec.seed) for crop in crops]
+        if crops:
+            scenes[sid] = crops
+    return scenes, missed
+
+
+def _detected_crops(crops: Sequence[_Crop], detections: Mapping) -> tuple[list[_Crop], list[dict]]:
+    """``crops`` (one scene's target instances) centred on their detections, and the instances missed."""
+    groups: dict[tuple[int, int], list[_Crop]] = {}
+    for crop in crops:
+        groups.setdefault((crop.im_id, crop.obj_id), []).append(crop)
+    kept, missed = [], []
+    for (im_id, obj_id), group in groups.items():
+        found: list[Detection] = detections.get((group[0].scene_id, im_id, obj_id), [])
+        for crop, detection in zip(group, assign_detections([c.box for c in group], found), strict=True):
+            if detection is None:
+                missed.append(
+                    {"scene_id": crop.scene_id, "im_id": im_id, "obj_id": obj_id, "gt_id": crop.gt_id}
+                )
+            else:
+                kept.append(dataclasses.replace(crop, box=detection.box))
+    return sorted(kept, key=lambda c: (c.im_id, c.gt_id)), missed
+
+
+def _jittered(crop: _Crop, jitter: float, seed: int) -> _Crop:
+    """``crop`` with its box centre moved by up to ``jitter`` of the box (the same move for the same seed)."""
+    rng = np.random.default_rng([seed, crop.scene_id, crop.im_id, crop.gt_id])
+    x, y, w, h = crop.box
+    dx, dy = rng.uniform(-jitter, jitter, size=2) * (w, h)
+    return dataclasses.replace(crop, box=(x + dx, y + dy, w, h))
 
 
 def _write_scene(
@@ -309,7 +373,7 @@ def _write_scene(
             "im_id": crop.im_id,
             "gt_id": crop.gt_id,
             "R_v": R_v.reshape(9).tolist(),
-            "bbox_visib": list(crop.box),
+            "box": list(crop.box),  # the box the crop is centred on (x, y, w, h in the source image)
         }
     for name, content in files.items():
         dump_json(dst_dir / f"{name}.json", content)
@@ -369,3 +433,18 @@ def uncrop_results(
         R, t = pose_from_virtual(row["R"], row["t"], R_v)
         out_rows.append({**row, "im_id": int(entry["im_id"]), "R": R, "t": t})
     return write_results_csv(out_csv, out_rows)
+
+
+def crop_provenance(root: str | os.PathLike, split: str) -> tuple[str | None, dict[int, int]]:
+    """Where the crops of ``split`` of the dataset at ``root`` were centred (None: not a cropped dataset) and
+    how many target instances of each object no detection covered (they have no image there)."""
+    path = Path(root) / CROP_INFO
+    if not path.is_file():
+        return None, {}
+    info = load_json(path, "the crop_info.json that cov2pose crop writes")
+    boxes = info.get("box")
+    source = boxes.get(split) if isinstance(boxes, dict) else boxes  # a string before detections existed
+    missed: dict[int, int] = {}
+    for target in info.get("targets_without_detection", {}).get(split, []):
+        missed[int(target["obj_id"])] = missed.get(int(target["obj_id"]), 0) + 1
+    return source, missed

@@ -12,6 +12,7 @@ Writes into ``out_dir``::
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ if TYPE_CHECKING:
 
 ADD_S_KEY = "add(-s)"
 DEGENERATE_KEY = "degenerate_rotations"  # per object: poses whose rotation is the 6D fallback (score 0)
+MISSED_KEY = "targets_missed"  # per object of a cropped test set: targets its detections did not cover
 # what evaluate writes into --out and replaces there (the write rule of cov2pose._files)
 OWNED = ("results.csv", "metrics.json", "report.md", "vis")
 EVALUATED_FOLDERS = ("train", "demo", "benchmark")  # commands whose folders evaluate also writes into
@@ -202,6 +204,12 @@ def _write_outputs(out_dir: Path, targets, split: str, data_root: Path, results:
         "per_object": {str(obj): r["scores"] for obj, r in sorted(results.items())},
     }
     _add_dataset_ar(metrics, results)
+    if metrics["kind"] == "bop":
+        from cov2pose.data.object_crop import crop_provenance
+
+        boxes = crop_provenance(data_root, split)[0]
+        if boxes is not None:
+            metrics["crop_boxes"] = boxes
     write_text_atomic(out_dir / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     relative_errors = {
         f"obj {obj}": r["relative_errors"] for obj, r in results.items() if "relative_errors" in r
@@ -215,7 +223,7 @@ def _write_outputs(out_dir: Path, targets, split: str, data_root: Path, results:
 
 
 def _mean_scores(per_object: dict[int, dict[str, Any]]) -> dict[str, float]:
-    skip = ("count", "symmetric", "diameter_mm", DEGENERATE_KEY)
+    skip = ("count", "symmetric", "diameter_mm", DEGENERATE_KEY, MISSED_KEY)
     first = next(iter(per_object.values()))
     keys = [
         k
@@ -250,8 +258,34 @@ def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> di
     scores["count"] = len(rows)
     scores[DEGENERATE_KEY] = int((~predictions.valid).sum())
     result["scores"] = scores
+    if kind == "bop":
+        from cov2pose.data.object_crop import crop_provenance
+
+        _count_missed_targets(
+            result, crop_provenance(options.data_root, options.split)[1].get(target.obj_id, 0)
+        )
     _save_pictures(target, predictions, options.vis_dir)
     return result
+
+
+RECALL_KEYS = (ADD_S_KEY, "auc_add-s", "auc_add(-s)", "add", "add-s")
+
+
+def _count_missed_targets(result: dict[str, Any], missed: int) -> None:
+    """Targets that a cropped dataset's detections missed (they have no image to estimate from) count as
+    failures in every recall, as the BOP evaluator counts a target without an estimate; the error
+    statistics stay those of the estimates made."""
+    if not missed:
+        return
+    scores = result["scores"]
+    made = scores["count"]
+    for key in RECALL_KEYS:
+        scores[key] *= made / (made + missed)
+    if "ar_counts" in result:
+        counts = result["ar_counts"]
+        result["ar_counts"] = dataclasses.replace(counts, targets=counts.targets + missed)
+        scores.update(result["ar_counts"].scores())
+    scores[MISSED_KEY] = missed
 
 
 def _predict_split(
@@ -479,12 +513,28 @@ def render_report(metrics: dict[str, Any]) -> str:
             + ".",
         ]
     lines += _ar_report_lines(metrics)
+    lines += _crop_report_lines(metrics, per_object)
     lines += [
         "",
         "Pictures: `vis/` (prediction blue, ground truth green); results: `results.csv` (BOP19).",
         "",
     ]
     return "\n".join(lines)
+
+
+def _crop_report_lines(metrics: dict[str, Any], per_object: dict[int, dict[str, Any]]) -> list[str]:
+    """Where a cropped test set's boxes came from, and the targets its detections missed."""
+    if "crop_boxes" not in metrics:
+        return []
+    lines = ["", f"Object-centred crops (cov2pose crop); the test boxes: {metrics['crop_boxes']}."]
+    missed = {k: v[MISSED_KEY] for k, v in sorted(per_object.items()) if v.get(MISSED_KEY)}
+    if missed:
+        lines.append(
+            "Targets without a detection (no crop, no estimate; counted as failures in every recall above): "
+            + ", ".join(f"object {k}: {n}" for k, n in missed.items())
+            + "."
+        )
+    return lines
 
 
 def _ar_report_lines(metrics: dict[str, Any]) -> list[str]:
