@@ -173,3 +173,19 @@ def test_ablate_command_names_an_unknown_variant_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("cov2pose ablate: --variants typo: unknown") and err.count("\n") == 1
     assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("base", ["benchmark", "demo"])
+def test_every_study_variant_is_a_valid_config_over_the_shipped_bases(base, tmp_path):
+    """The benchmark weighs eq. 10's translation term (3): the variants whose loss has no such term (the
+    log-tangent loss, the point loss) must reset it, not be refused."""
+    from cov2pose.engine.config import load_config
+    from cov2pose.engine.studies.ablation import study_configs
+
+    cfg = load_config(base)
+    for name, study in STUDIES.items():
+        configs = study_configs(cfg, study, list(study.variants), [0], tmp_path / name)
+        assert len(configs) == len(study.variants)
+    assert load_config("benchmark").loss.translation_weight == 3.0
+    no_term = study_configs(cfg, STUDIES["paper"], ["C_log_tangent_loss"], [0], tmp_path / "c")
+    assert next(iter(no_term.values())).loss.translation_weight == 1.0

@@ -34,6 +34,7 @@ BASE = [  # the benchmark's views and recipe, the duck alone, the paper's platea
     "data.objects=[1]",
     "synth.n_test=300",
     "optim.schedule=plateau",
+    "loss.translation_weight=1",  # eq. 10 as the curves were measured (the benchmark ships 3 since then)
     "trainer.log_every_n_steps=50",
     "trainer.progress_bar=false",  # one line per epoch in the log of a long unattended run
 ]

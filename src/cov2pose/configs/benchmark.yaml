@@ -51,6 +51,11 @@ model:
   trainable_stages: 3
 loss:
   kind: symmetric
+  # eq. 10 adds radians to translations normalised by the training range (~200-300 mm per axis): at 1 a
+  # millimetre of translation costs 6-10x less than a millimetre that a small rotation moves the duck's
+  # points by (30.6 mm from a random axis on average), while ADD(-S) charges both alike; at 3 the duck's
+  # ADD(-S) rose from 41.3 to 63.7% at the same budget (docs/RECIPE.md, section 1)
+  translation_weight: 3.0
 optim:
   lr: 1.0e-3
   stiefel_lr: 1.0e-1  # the SPD head's spatial frame must move (docs/RECIPE.md, section 6)

@@ -292,12 +292,13 @@ class Config(Section):
 
 # The paper's ablations (Tables 4 and 5) and variants (supplementary C), each the overrides of one config
 # that make it: the one source of `cov2pose ablate`'s paper study and of the shipped lmo_* configs. Heads
-# with their own loss (C, Euler) take the plain eq.-10 family; the others keep the base config's loss.
+# with their own loss (C, Euler) take the plain eq.-10 family; the others keep the base config's loss. C's
+# log-tangent loss has no translation term to weigh, so it resets a base config's translation weight.
 PAPER_VARIANTS: dict[str, tuple[str, ...]] = {
     "full": (),
     "A_euclidean_mlp": ("model.head=mlp",),
     "B_channel_covariance": ("model.head=channel_spd",),
-    "C_log_tangent_loss": ("model.head=log_tangent", "loss.kind=pose"),
+    "C_log_tangent_loss": ("model.head=log_tangent", "loss.kind=pose", "loss.translation_weight=1"),
     "euler_spd3": ("model.head=euler_spd", "loss.kind=pose"),
     "gap_mlp": ("model.head=gap_mlp",),
     "no_reeig": ("model.reeig=false",),

@@ -65,7 +65,7 @@ STUDIES: dict[str, Study] = {
     "symmetry": Study(
         variants={
             "geodesic_loss": ("loss.kind=pose",),
-            "point_loss_add_s": ("loss.kind=points",),
+            "point_loss_add_s": ("loss.kind=points", "loss.translation_weight=1"),  # no translation term
             "symmetry_aware_loss": ("loss.kind=symmetric",),
         },
         metric="add-s",
