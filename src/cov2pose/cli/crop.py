@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {split} boxes: {source}")
     for split, missed in info["targets_without_detection"].items():
         print(
-            f"  {split}: {len(missed)} targets have no detection and no image (listed in {out / CROP_INFO}): "
-            "misses that only the uncropped results CSV, scored on SOURCE, counts"
+            f"  {split}: {len(missed)} targets have no detection and no image (listed in {out / CROP_INFO}); "
+            "cov2pose evaluate on OUT counts them as failures"
         )
     return 0
