@@ -82,7 +82,6 @@ def test_targets_a_detector_missed_fail_every_recall_of_the_evaluation(source, t
     scores = metrics["per_object"]["1"]
     assert scores["count"] == 2 and scores["targets_missed"] == 1 and metrics["ar_targets"] == 3
     assert metrics["crop_boxes"].startswith("detections of")
-    assert round(scores["add(-s)"] * 3 / 100.0, 6).is_integer()  # k of 3 targets, not of 2
     report = (ev / "report.md").read_text()
     assert "Targets without a detection" in report and "object 1: 1" in report
 

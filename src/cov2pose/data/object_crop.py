@@ -30,6 +30,7 @@ import dataclasses
 import json
 import os
 import shutil
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -444,7 +445,5 @@ def crop_provenance(root: str | os.PathLike, split: str) -> tuple[str | None, di
     info = load_json(path, "the crop_info.json that cov2pose crop writes")
     boxes = info.get("box")
     source = boxes.get(split) if isinstance(boxes, dict) else boxes  # a string before detections existed
-    missed: dict[int, int] = {}
-    for target in info.get("targets_without_detection", {}).get(split, []):
-        missed[int(target["obj_id"])] = missed.get(int(target["obj_id"]), 0) + 1
-    return source, missed
+    missed = Counter(int(t["obj_id"]) for t in info.get("targets_without_detection", {}).get(split, []))
+    return source, dict(missed)
