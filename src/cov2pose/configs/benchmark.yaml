@@ -54,8 +54,8 @@ loss:
   # eq. 10 adds radians to translations normalised by the training range (~200-300 mm per axis): at 1 a
   # millimetre of translation costs 6-10x less than a millimetre that a small rotation moves the duck's
   # points by (30.6 mm from a random axis on average), while ADD(-S) charges both alike; at 3, at the same
-  # budget, ADD(-S) rose from 41.3 to 63.7% (duck), 43.3 to 62.3 (printed_box), 30.0 to 36.3 (bunny_plain)
-  # (docs/RECIPE.md, section 1)
+  # budget, ADD(-S) rose from 41.3 to 63.7% (duck), 91.3 to 94.3 (cup), 30.0 to 36.3 (bunny_plain) and 43.3
+  # to 62.3 (printed_box): mean 51.5 -> 64.2% (docs/RECIPE.md, section 1)
   translation_weight: 3.0
 optim:
   lr: 1.0e-3
