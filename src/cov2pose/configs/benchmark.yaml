@@ -1,5 +1,7 @@
 # The CPU benchmark (`cov2pose benchmark`): LM-O-like synthetic views at CPU scale, rendered end to end from
-# a seed (the same images for the same seed on any machine), one model per object.
+# a seed (the same scenes and poses for the same seed on any machine; the digest in dataset_info.json says
+# whether two renderings are byte-identical: round 3's of 2026-12-19 and one of 2026-12-22 were not, their
+# poses and the test images compared were; docs/results/benchmark_round4/levers/), one model per object.
 # - data: four objects — the duck (textured), a cup (rotationally symmetric about z, declared in
 #   models_info.json as BOP does: symmetries_continuous), a bunny of one colour (no texture) and a printed
 #   box (a 60 x 40 x 90 mm cuboid whose print alone breaks its half-turn symmetries: none declared, so the

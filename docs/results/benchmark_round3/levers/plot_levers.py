@@ -35,24 +35,29 @@ def validation_rows(path: Path) -> list[dict[str, str]]:
         return [row for row in csv.DictReader(f) if row.get("val/add_s")]
 
 
-def main() -> None:
+def plot(curves: dict[str, Path], out: Path, title: str) -> None:
+    """Validation ADD(-S), rotation and translation error per epoch of each labelled CSV log, into ``out``."""
     fig, axes = plt.subplots(1, len(PANELS), figsize=(13, 3.8))
-    for label, path in CURVES.items():
+    for label, path in curves.items():
         if not path.is_file():
             continue
         rows = validation_rows(path)
         epochs = [int(r["epoch"]) + 1 for r in rows]
         for ax, key in zip(axes, PANELS, strict=True):
             ax.plot(epochs, [float(r[key]) for r in rows], marker="o", label=label)
-    for ax, title in zip(axes, PANELS.values(), strict=True):
+    for ax, panel_title in zip(axes, PANELS.values(), strict=True):
         ax.set_xlabel("epoch (10,800 training images each)")
-        ax.set_title(title)
+        ax.set_title(panel_title)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle("cov2pose benchmark, duck, seed 0, 8 epochs, the same cached features", fontsize=10)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(HERE / "levers.png", dpi=110)
-    print(f"wrote {HERE / 'levers.png'}")
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+
+
+def main() -> None:
+    plot(CURVES, HERE / "levers.png", "cov2pose benchmark, duck, seed 0, 8 epochs, the same cached features")
 
 
 if __name__ == "__main__":

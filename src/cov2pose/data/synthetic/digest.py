@@ -1,8 +1,10 @@
 """A digest of a rendered dataset's files, so that two machines can tell whether their images differ.
 
-The generator renders deterministically (the same seed and settings give byte-identical files, for any
-number of workers); a result that differs between two machines with the same digest differs in its
-training arithmetic, not in its data.
+The generator renders deterministically on a machine (the same seed and settings give byte-identical files,
+for any number of workers); across machines the scenes and poses are the same, but some bytes may not be
+(the benchmark's rendering of 2026-12-19 and one of 2026-12-22 had different digests and the same poses).
+A result that differs between two machines with the same digest differs in its training arithmetic, not in
+its data.
 """
 
 from __future__ import annotations
