@@ -6,8 +6,10 @@ import pytest
 from cov2pose.viz import (
     plot_accuracy_curves,
     plot_training_curves,
+    plot_validation_by_epoch,
     read_metrics_csv,
     read_resumed_metrics_csvs,
+    validation_by_epoch,
 )
 
 
@@ -65,4 +67,22 @@ def test_training_curves_without_metrics_is_an_error(tmp_path):
 def test_accuracy_curve_png(tmp_path):
     errors = {"obj 1": np.linspace(0, 0.2, 50)}
     out = plot_accuracy_curves(errors, tmp_path / "acc.png")
+    assert out.stat().st_size > 5000
+
+
+def test_validation_by_epoch_lists_one_value_per_validation(tmp_path):
+    csv_path = tmp_path / "metrics.csv"
+    _write_metrics(csv_path)  # validations at steps 4 and 9: ADD(-S) 10 * step, loss 0.5 / (step + 1)
+    curves = validation_by_epoch(csv_path, ["val/add_s", "val/loss"])
+    assert curves == {"val/add_s": [40.0, 90.0], "val/loss": [0.1, 0.05]}
+    with pytest.raises(ValueError, match=r"metrics.csv: no val/rotation_error_deg"):
+        validation_by_epoch(csv_path, ["val/add_s", "val/rotation_error_deg"])
+
+
+def test_validation_by_epoch_png_of_two_runs(tmp_path):
+    first, second = tmp_path / "a.csv", tmp_path / "b.csv"
+    _write_metrics(first)
+    _write_metrics(second)
+    panels = {"val/add_s": "ADD(-S)", "val/loss": "loss"}
+    out = plot_validation_by_epoch({"a": first, "b": second}, tmp_path / "v.png", panels, title="t")
     assert out.stat().st_size > 5000

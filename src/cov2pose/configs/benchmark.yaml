@@ -65,7 +65,7 @@ optim:
   schedule: cosine
 trainer:
   out_dir: cov2pose-benchmark/run
-  max_epochs: 8  # 29-33 min per object at 207-250 s an epoch (2-core CPU, 2026-12-22); 2x slower CPUs need ~60
+  max_epochs: 8  # 29-33 min per object at 207-264 s an epoch (2-core CPU, 2026-12-22); 2x slower CPUs need ~60
   batch_size: 32
   accelerator: cpu
   log_every_n_steps: 20

@@ -11,7 +11,14 @@ from .boxes import (
     draw_pose_boxes,
     save_pose_visualisation,
 )
-from .curves import plot_accuracy_curves, plot_training_curves, read_metrics_csv, read_resumed_metrics_csvs
+from .curves import (
+    plot_accuracy_curves,
+    plot_training_curves,
+    plot_validation_by_epoch,
+    read_metrics_csv,
+    read_resumed_metrics_csvs,
+    validation_by_epoch,
+)
 
 __all__ = [
     "BLUE",
@@ -24,7 +31,9 @@ __all__ = [
     "draw_pose_boxes",
     "plot_accuracy_curves",
     "plot_training_curves",
+    "plot_validation_by_epoch",
     "read_metrics_csv",
     "read_resumed_metrics_csvs",
     "save_pose_visualisation",
+    "validation_by_epoch",
 ]

@@ -109,6 +109,47 @@ def plot_training_curves(
     return save_figure(fig, out_png, dpi=110)
 
 
+VALIDATION_PANELS = {
+    "val/add_s": "validation ADD(-S) %",
+    "val/rotation_error_deg": "rotation error (deg)",
+    "val/translation_error": "translation error (mm)",
+}
+
+
+def validation_by_epoch(metrics_csv: str | Path, keys: Sequence[str]) -> dict[str, list[float]]:
+    """{key: [value at the 1st validation, 2nd, ...]} from a Lightning ``metrics.csv`` (one validation an
+    epoch in cov2pose's training, so the list index is the epoch); a key the log lacks is an error."""
+    series = read_metrics_csv(metrics_csv)
+    missing = [key for key in keys if key not in series]
+    if missing:
+        raise ValueError(f"{metrics_csv}: no {', '.join(missing)} in this metrics CSV")
+    return {key: [value for _, value in series[key]] for key in keys}
+
+
+def plot_validation_by_epoch(
+    runs: Mapping[str, str | Path],
+    out_png: str | Path,
+    panels: Mapping[str, str] = VALIDATION_PANELS,
+    title: str | None = None,
+) -> Path:
+    """Runs of one schedule side by side: one panel per validation metric (``panels``: key -> panel title),
+    one line per run (``runs``: label -> its ``metrics.csv``), over epochs."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.4 * len(panels), 3.8), squeeze=False)
+    for label, path in runs.items():
+        curves = validation_by_epoch(path, list(panels))
+        for ax, key in zip(axes.flat, panels, strict=True):
+            ax.plot(range(1, len(curves[key]) + 1), curves[key], marker="o", label=label)
+    for ax, panel_title in zip(axes.flat, panels.values(), strict=True):
+        ax.set_xlabel("epoch")
+        ax.set_title(panel_title)
+        ax.grid(alpha=0.3)
+    axes.flat[0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return save_figure(fig, out_png, dpi=110)
+
+
 def plot_accuracy_curves(
     relative_errors: Mapping[str, Sequence[float]],
     out_png: str | Path,

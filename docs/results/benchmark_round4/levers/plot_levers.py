@@ -4,14 +4,15 @@
 
 reads the Lightning CSV logs committed next to this file (training_log_VARIANT.csv) and round 4's duck
 (../training_log_obj000001.csv, rendered 2026-12-19) and writes levers.png: validation ADD(-S), rotation
-and translation error per epoch (the plotting of ../../benchmark_round3/levers/plot_levers.py). Every run
-has the same 8-epoch cosine schedule, so the epochs compare.
+and translation error per epoch (`cov2pose.viz.plot_validation_by_epoch`). Every run has the same 8-epoch
+cosine schedule, so the epochs compare.
 """
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
+
+from cov2pose.viz import plot_validation_by_epoch
 
 HERE = Path(__file__).parent
 CURVES = {
@@ -22,18 +23,12 @@ CURVES = {
     "GAP + MLP control, weight 3": HERE / "training_log_gap_tw3.csv",
 }
 
-
-def main() -> None:
-    spec = importlib.util.spec_from_file_location(
-        "round3_levers", HERE.parent.parent / "benchmark_round3/levers/plot_levers.py"
-    )
-    assert spec is not None and spec.loader is not None
-    round3 = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(round3)
-    round3.plot(
-        CURVES, HERE / "levers.png", "cov2pose benchmark, duck, seed 0, 8 epochs, three trainable stages"
-    )
-
-
 if __name__ == "__main__":
-    main()
+    print(
+        "wrote",
+        plot_validation_by_epoch(
+            CURVES,
+            HERE / "levers.png",
+            title="cov2pose benchmark, duck, seed 0, 8 epochs, three trainable stages",
+        ),
+    )
