@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import copy
+
 import lightning.pytorch as pl
 import numpy as np
 import pytest
@@ -25,8 +27,8 @@ def tiny_model():
     ).eval()
 
 
-def _module(model):
-    optim = OptimConfig(lr=1e-3, stiefel_lr=1e-2, plateau_factor=0.5, plateau_patience=4)
+def _module(model, **optim_options):
+    optim = OptimConfig(lr=1e-3, stiefel_lr=1e-2, plateau_factor=0.5, plateau_patience=4, **optim_options)
     normalizer = TranslationNormalizer(t_min=[-50.0, -50.0, 300.0], t_range=[100.0, 100.0, 200.0])
     return PoseLitModule(model, optim, normalizer, points=torch.randn(50, 3) * 30, diameter=100.0)
 
@@ -106,6 +108,22 @@ def test_optimizer_has_a_stiefel_and_a_euclidean_group_and_plateau_scheduler(tin
     assert rates() == {"euclidean": 5e-4, "stiefel": 5e-3}
 
 
+@pytest.mark.parametrize("method", ["sgd", "adam"])
+def test_the_stiefel_method_reaches_the_optimizer(tiny_model, method):
+    """One step of the module's optimizer moves the first BiMap as that method's closed form: sgd by
+    stiefel_lr times the projected gradient, adam's first step by stiefel_lr in Frobenius norm."""
+    model = copy.deepcopy(tiny_model)  # the fixture is shared: step a copy
+    optimizer = _module(model, stiefel_method=method).configure_optimizers()["optimizer"]
+    bimap = model.head.spdnet.bimap_layers[0].weight
+    for p in model.parameters():
+        p.grad = torch.randn_like(p, generator=torch.Generator().manual_seed(0)) if p is bimap else None
+    before, tangent = bimap.detach().clone(), bimap.manifold.proju(bimap.detach(), bimap.grad)
+    optimizer.step()
+    assert float(tangent.norm()) > 2  # so that the two methods' step lengths differ
+    length = 1e-2 if method == "adam" else 1e-2 * float(tangent.norm())
+    assert float((bimap.detach() - before).norm()) == pytest.approx(length, rel=0.02)
+
+
 def test_backbone_split_prefix_then_suffix_is_the_backbone(tiny_model):
     from cov2pose.engine.training.backbone_split import BackboneSplit
 
@@ -164,3 +182,35 @@ def test_cosine_schedule_decays_both_learning_rates_to_zero_by_the_last_step(tin
     first, last = seen[min(seen)], seen[max(seen)]
     assert first == pytest.approx([cfg.optim.lr, cfg.optim.stiefel_lr])
     assert max(last) < 0.1 * min(first)  # the last step runs close to zero
+
+
+def test_gradient_norm_is_logged_before_clipping(tiny_cfg):
+    from cov2pose.engine.training.run import train
+
+    before, after = [], []
+
+    class _Record(pl.Callback):  # a second implementation: the flattened gradient's norm
+        def on_before_optimizer_step(self, trainer, module, optimizer):
+            before.append(
+                torch.cat([p.grad.flatten() for p in module.parameters() if p.grad is not None]).norm()
+            )
+
+        def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx):
+            after.append(
+                torch.cat([p.grad.flatten() for p in module.parameters() if p.grad is not None]).norm()
+            )
+
+    clip = 1e-3
+    cfg = tiny_cfg("trainer.max_epochs=1", f"optim.gradient_clip_val={clip}")
+    recorded: dict[str, float] = {}
+
+    class _Metrics(pl.Callback):
+        def on_train_epoch_end(self, trainer, module):
+            recorded.update({k: float(v) for k, v in trainer.callback_metrics.items() if "grad_norm" in k})
+
+    [result] = train(cfg, callbacks=[_Record(), _Metrics()])
+    assert result.status == "finished" and len(before) >= 2
+    assert recorded["train/grad_norm_max"] == pytest.approx(float(max(before)), rel=1e-5)
+    assert recorded["train/grad_norm"] == pytest.approx(float(torch.stack(before).mean()), rel=1e-5)
+    assert min(before) > clip  # what is logged is the norm before clipping ...
+    assert max(after) <= clip * (1 + 1e-3)  # ... which the step then clipped

@@ -149,20 +149,98 @@ def test_a_deep_copy_steps_like_the_original():
     assert twin_opt.state[twin_model.head.weight]["step"] == 2
 
 
-def test_stiefel_step_equals_geoopts_riemannian_sgd():
+def step_beside_geoopt(method: str, reference_class, lr: float, steps: int):
+    """Our Stiefel step and geoopt's optimizer from one start with the same gradients, ``steps`` times."""
     torch.manual_seed(0)
     w0 = Stiefel().random(9, 4, dtype=torch.float64)
     ours = StiefelParameter(w0.clone())
     theirs = geoopt.ManifoldParameter(w0.clone(), manifold=geoopt.EuclideanStiefel())
-    mine = MixedOptimizer([ours], stiefel_lr=0.3, qr_float64=False)
-    reference = geoopt.optim.RiemannianSGD([theirs], lr=0.3)  # retr(w, -lr proju(w, g)), no momentum
-    for step in range(5):
+    mine = MixedOptimizer([ours], stiefel_lr=lr, qr_float64=False, stiefel_method=method)
+    reference = reference_class([theirs], lr=lr)
+    for step in range(steps):
         set_random_grads([ours, theirs], seed=step)
         theirs.grad.copy_(ours.grad)
         mine.step()
         reference.step()
+    return w0, (ours, mine), (theirs, reference)
+
+
+def test_stiefel_step_equals_geoopts_riemannian_sgd():
+    # RiemannianSGD without momentum: retr(w, -lr proju(w, g))
+    w0, (ours, _), (theirs, _) = step_beside_geoopt("sgd", geoopt.optim.RiemannianSGD, lr=0.3, steps=5)
     torch.testing.assert_close(ours.detach(), theirs.detach(), rtol=0, atol=1e-13)
     assert float((ours.detach() - w0).abs().max()) > 0.1
+
+
+def test_stiefel_adam_equals_geoopts_riemannian_adam():
+    # RiemannianAdam's defaults are ours: betas (0.9, 0.999), eps 1e-8
+    w0, (ours, mine), (theirs, reference) = step_beside_geoopt(
+        "adam", geoopt.optim.RiemannianAdam, lr=0.05, steps=6
+    )
+    torch.testing.assert_close(ours.detach(), theirs.detach(), rtol=0, atol=1e-12)
+    torch.testing.assert_close(
+        mine.state[ours]["exp_avg"], reference.state[theirs]["exp_avg"], rtol=0, atol=1e-12
+    )
+    assert float((ours.detach() - w0).norm()) > 0.05
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_stiefel_adam_step_length_does_not_follow_the_gradient_scale(scale):
+    """A Riemannian SGD step scales with the gradient; an Adam step is ~lr long at any scale, and a spike
+    after steady steps moves W by at most (1 - beta1) / sqrt(1 - beta2) (~3.2) lr."""
+    w0 = Stiefel().random(12, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    w = StiefelParameter(w0.clone())
+    opt = MixedOptimizer([w], stiefel_lr=0.01, stiefel_method="adam")
+    w.grad = scale * torch.randn(12, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(4))
+    opt.step()
+    assert float((w.detach() - w0).norm()) == pytest.approx(0.01, rel=0.02)  # the first step: lr / 1
+    for step in range(20):
+        set_random_grads([w], seed=10 + step)
+        w.grad.mul_(scale)
+        opt.step()
+    before = w.detach().clone()
+    set_random_grads([w], seed=99)
+    w.grad.mul_(1e4 * scale)
+    opt.step()
+    assert float((w.detach() - before).norm()) < (1 - 0.9) / (1 - 0.999) ** 0.5 * 0.01 * 1.05
+    assert float(Stiefel().distance_to_manifold(w.detach())) < 1e-12
+
+
+def test_stiefel_adam_state_round_trips_and_old_groups_step_as_sgd():
+    torch.manual_seed(0)
+    model = TinyModel()
+    opt = MixedOptimizer(model.parameters(), lr=1e-2, stiefel_lr=0.05, stiefel_method="adam")
+    for step in range(3):
+        set_random_grads(model.parameters(), seed=step)
+        opt.step()
+    buffer = io.BytesIO()
+    torch.save(opt.state_dict(), buffer)  # as a checkpoint does: no tensor shared with the live optimizer
+    buffer.seek(0)
+    twin_model = copy.deepcopy(model)
+    twin_opt = MixedOptimizer(twin_model.parameters(), lr=1.0, stiefel_lr=1.0)  # sgd until loaded
+    twin_opt.load_state_dict(torch.load(buffer))
+    assert [g["stiefel_method"] for g in twin_opt.param_groups] == ["adam", "adam"]
+    for m, o in ((model, opt), (twin_model, twin_opt)):
+        set_random_grads(m.parameters(), seed=7)
+        o.step()
+    for a, b in zip(model.parameters(), twin_model.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    # a state dict saved before stiefel_method existed steps its Stiefel group as before: sgd
+    legacy = copy.deepcopy(opt.state_dict())
+    for group in legacy["param_groups"]:
+        group.pop("stiefel_method")
+    old = MixedOptimizer(copy.deepcopy(model).parameters())
+    old.load_state_dict(legacy)
+    stiefel = next(p for g in old.param_groups if g["stiefel"] for p in g["params"])
+    w, g = stiefel.detach().numpy().copy(), np.random.default_rng(0).standard_normal(stiefel.shape)
+    stiefel.grad = torch.from_numpy(g)
+    old.step()
+    np.testing.assert_allclose(stiefel.detach().numpy(), closed_form_stiefel_step(w, g, 0.05), atol=1e-12)
+
+
+def test_unknown_stiefel_method_raises():
+    with pytest.raises(ValueError, match="stiefel_method must be one of"):
+        MixedOptimizer(TinyModel().parameters(), stiefel_method="rsgd")
 
 
 def test_stiefel_projection_and_retraction_equal_geoopts():

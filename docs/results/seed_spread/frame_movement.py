@@ -17,7 +17,7 @@ import torch
 
 from cov2pose.engine.checkpoint import load_state_dict
 from cov2pose.engine.config import load_config
-from cov2pose.engine.training import build_network
+from cov2pose.engine.training.run import build_network
 
 
 def product(weights: list[torch.Tensor]) -> torch.Tensor:

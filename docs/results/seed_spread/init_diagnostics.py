@@ -19,7 +19,7 @@ import json
 import torch
 
 from cov2pose.engine.config import load_config
-from cov2pose.engine.training import build_datamodule, build_network
+from cov2pose.engine.training.run import build_datamodule, build_network
 from cov2pose.pose import geodesic_distance
 
 

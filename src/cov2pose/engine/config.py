@@ -38,10 +38,12 @@ from cov2pose.data.synthetic.spec import SynthSettings, SynthSpec
 from cov2pose.models.config import ModelConfig
 from cov2pose.models.heads import OWN_LOSSES
 from cov2pose.pose import LOSSES
+from cov2pose.spd.optim import STIEFEL_METHODS
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DatasetKind = Literal["bop", "cambridge", "speedplus"]
 Schedule = Literal["plateau", "cosine"]
+StiefelMethod = Literal[STIEFEL_METHODS]  # type: ignore[valid-type]
 # loss.kind names a registered loss that is not a head's own (ablation C's log-tangent loss and the Euler
 # head's loss come with their heads: models.heads.OWN_LOSSES)
 LOSS_KINDS = tuple(kind for kind in LOSSES if kind not in OWN_LOSSES.values())
@@ -158,6 +160,11 @@ class OptimConfig(Section):
     """Adam, Euclidean parameters."""
     stiefel_lr: NonNegative = 1e-2
     """Riemannian step + QR retraction, BiMap weights."""
+    stiefel_method: StiefelMethod = "sgd"
+    """"sgd": W <- qf(W - stiefel_lr G_T), a plain Riemannian gradient step (the paper); "adam": Riemannian
+    Adam, each step about stiefel_lr long in Frobenius norm whatever the gradient's scale, so that a gradient
+    spike cannot throw the frame (docs/RECIPE.md, section 6, round 5: at the demo's budget a tighter seed
+    spread than "sgd" but a lower mean)."""
     weight_decay: NonNegative = 0.0
     schedule: Schedule = "plateau"
     """"plateau": ReduceLROnPlateau on the validation loss (the paper); "cosine": a linear warm-up over
@@ -169,6 +176,8 @@ class OptimConfig(Section):
     warmup_fraction: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.03
     """The cosine schedule's warm-up, a share of the steps."""
     gradient_clip_val: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = None
+    """Clip the total gradient norm to this (null: no clipping). The Riemannian step is a plain gradient
+    step, so this also caps how far one step moves the BiMaps; train/grad_norm_max shows the spikes."""
 
 
 # Lightning reads an int as a number of batches and a float as a share of them; 0 of either trains or

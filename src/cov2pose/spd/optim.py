@@ -11,7 +11,9 @@ from torch import Tensor
 
 from cov2pose.spd.stiefel import StiefelParameter
 
-__all__ = ["MixedOptimizer"]
+__all__ = ["STIEFEL_METHODS", "MixedOptimizer"]
+
+STIEFEL_METHODS = ("sgd", "adam")
 
 
 def _is_stiefel(param: Tensor | tuple[str, Tensor]) -> bool:
@@ -28,9 +30,17 @@ class MixedOptimizer(torch.optim.Optimizer):
 
         G_T = G - W sym(W^T G),   W <- qf(W - lr G_T)   with diag(R) > 0,
 
-    the QR in float64 when ``qr_float64``. Weight decay does not apply to Stiefel groups. Because both kinds
-    of group keep their step size under ``"lr"``, every torch LR scheduler (``ReduceLROnPlateau`` included)
-    scales both. A group dict may carry its own ``"stiefel_lr"``.
+    the QR in float64 when ``qr_float64`` (``stiefel_method="sgd"``, the paper's). ``stiefel_method="adam"``
+    steps them by Riemannian Adam instead (Becigneul & Ganea 2019, as ``geoopt.optim.RiemannianAdam`` on the
+    Euclidean Stiefel manifold): with m and v moving averages of G_T and of its squared Frobenius norm,
+
+        W <- qf(W - lr m_hat / (sqrt(v_hat) + eps)),   m <- proj_W(m)   (transport by projection),
+
+    so that each step moves W by about ``lr`` in Frobenius norm whatever the gradient's scale: the random
+    initial frame moves as much when the gradients are small, and one gradient spike moves it by at most
+    (1 - beta1) / sqrt(1 - beta2) ~ 3 times that. Weight decay does not apply to Stiefel groups. Because both
+    kinds of group keep their step size under ``"lr"``, every torch LR scheduler (``ReduceLROnPlateau``
+    included) scales both. A group dict may carry its own ``"stiefel_lr"`` and ``"stiefel_method"``.
 
     The Adam owns no copy of anything: its groups are this optimizer's Euclidean group dicts and its state is
     this optimizer's state, so schedulers, ``state_dict`` and ``load_state_dict`` see one optimizer.
@@ -45,6 +55,7 @@ class MixedOptimizer(torch.optim.Optimizer):
         weight_decay: float = 0.0,
         qr_float64: bool = True,
         eps: float = 1e-8,
+        stiefel_method: str = "sgd",
     ) -> None:
         for name, value in (
             ("lr", lr),
@@ -56,6 +67,10 @@ class MixedOptimizer(torch.optim.Optimizer):
                 raise ValueError(f"MixedOptimizer: {name} must be a finite number >= 0, got {value!r}")
         if len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
             raise ValueError(f"MixedOptimizer: betas must be two numbers in [0, 1), got {betas!r}")
+        if stiefel_method not in STIEFEL_METHODS:
+            raise ValueError(
+                f"MixedOptimizer: stiefel_method must be one of {STIEFEL_METHODS}, got {stiefel_method!r}"
+            )
         self._default_stiefel_lr = float(stiefel_lr)
         self._adam: torch.optim.Adam | None = None  # made with the first Euclidean group
         defaults = dict(
@@ -65,6 +80,7 @@ class MixedOptimizer(torch.optim.Optimizer):
             weight_decay=weight_decay,
             qr_float64=qr_float64,
             stiefel=False,
+            stiefel_method=stiefel_method,
         )
         super().__init__(params, defaults)
 
@@ -116,7 +132,9 @@ class MixedOptimizer(torch.optim.Optimizer):
             with torch.enable_grad():
                 loss = closure()
         for group in self.param_groups:
-            if group["stiefel"]:
+            if group["stiefel"] and group.get("stiefel_method", "sgd") == "adam":
+                self._stiefel_adam_step(group)
+            elif group["stiefel"]:
                 self._stiefel_step(group)
         if self._adam is not None:
             self._adam.step()
@@ -131,3 +149,25 @@ class MixedOptimizer(torch.optim.Optimizer):
             manifold = param.manifold
             tangent = manifold.proju(param, param.grad)
             param.copy_(manifold.retr(param, -group["lr"] * tangent, float64=group["qr_float64"]))
+
+    def _stiefel_adam_step(self, group: dict[str, Any]) -> None:
+        beta1, beta2 = group["betas"]
+        for param in group["params"]:
+            if param.grad is None:
+                continue
+            if param.grad.is_sparse:
+                raise RuntimeError("MixedOptimizer does not support sparse gradients")
+            manifold, state = param.manifold, self.state[param]
+            if not state:
+                state["step"] = 0
+                state["exp_avg"] = torch.zeros_like(param)
+                state["exp_avg_sq"] = torch.zeros((), dtype=param.dtype, device=param.device)
+            state["step"] += 1
+            tangent = manifold.proju(param, param.grad)
+            state["exp_avg"].mul_(beta1).add_(tangent, alpha=1 - beta1)
+            state["exp_avg_sq"].mul_(beta2).add_(tangent.pow(2).sum(), alpha=1 - beta2)
+            mean = state["exp_avg"] / (1 - beta1 ** state["step"])
+            scale = (state["exp_avg_sq"] / (1 - beta2 ** state["step"])).sqrt() + group["eps"]
+            moved = manifold.retr(param, -group["lr"] * mean / scale, float64=group["qr_float64"])
+            state["exp_avg"].copy_(manifold.proju(moved, state["exp_avg"]))
+            param.copy_(moved)

@@ -172,6 +172,17 @@ class PoseLitModule(pl.LightningModule):
         self.log_dict(lifted, batch_size=batch_size, on_step=True, on_epoch=False)
         return parts["loss"]
 
+    def on_before_optimizer_step(self, optimizer) -> None:
+        """``train/grad_norm`` (epoch mean) and ``train/grad_norm_max`` of the total gradient norm before any
+        clipping: one step's spike, which a plain Riemannian step takes in full, shows in the maximum."""
+        grads = [p.grad for p in self.model.parameters() if p.grad is not None]
+        if not grads:
+            return
+        norm = torch.nn.utils.get_total_norm(grads).detach().float()
+        # batch_size=1: a plain mean over the epoch's steps, not one weighted by batch size
+        self.log("train/grad_norm", norm, on_step=False, on_epoch=True, reduce_fx="mean", batch_size=1)
+        self.log("train/grad_norm_max", norm, on_step=False, on_epoch=True, reduce_fx="max", batch_size=1)
+
     def _stop_if_not_finite(self, loss: torch.Tensor) -> None:
         bad = torch.tensor(0.0 if torch.isfinite(loss.detach()).all() else 1.0, device=loss.device)
         if self._trainer is not None and self.trainer.world_size > 1:
@@ -220,7 +231,11 @@ class PoseLitModule(pl.LightningModule):
         if not params:
             raise ValueError("the network has no trainable parameter (frozen backbone and head?)")
         optimizer = MixedOptimizer(
-            params, lr=self.optim.lr, stiefel_lr=self.optim.stiefel_lr, weight_decay=self.optim.weight_decay
+            params,
+            lr=self.optim.lr,
+            stiefel_lr=self.optim.stiefel_lr,
+            weight_decay=self.optim.weight_decay,
+            stiefel_method=self.optim.stiefel_method,
         )
         for group in optimizer.param_groups:  # LearningRateMonitor logs lr/<name>
             group["name"] = "stiefel" if group["stiefel"] else "euclidean"
