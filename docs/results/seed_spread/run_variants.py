@@ -28,7 +28,6 @@ from torch.utils.data import default_collate
 from cov2pose.engine.config import load_config
 from cov2pose.engine.studies.ablation import STUDIES, Study, run_study
 from cov2pose.engine.training import run as training_run
-from cov2pose.spd.layers import BiMap
 from cov2pose.spd.stiefel import Stiefel
 
 VARIANTS = {
@@ -49,50 +48,50 @@ VARIANTS = {
 BASE = ["synth.n_train=2000", "trainer.max_epochs=3", "trainer.progress_bar=false"]
 
 
-def fix_head_init(seed: int) -> None:
-    """Make every trained network's BiMap frames the draw of ``seed``, whatever the run's seed."""
+def replace_head_frames(initialise) -> None:
+    """Make every network the study builds start from ``initialise(model, split, cfg)``'s BiMap frames."""
     build = training_run.build_network
 
-    def build_with_fixed_head(cfg):
+    def build_with_frames(cfg):
         model, split = build(cfg)
-        generator = torch.Generator().manual_seed(seed)
         with torch.no_grad():
-            for layer in (m for m in model.modules() if isinstance(m, BiMap)):
-                w = layer.weight
-                w.copy_(Stiefel().random(*w.shape, dtype=w.dtype, generator=generator))
+            initialise(model, split, cfg)
         return model, split
 
-    training_run.build_network = build_with_fixed_head
+    training_run.build_network = build_with_frames
+
+
+def haar_frames(seed: int):
+    """Every BiMap redrawn Haar-uniformly from a generator seeded ``seed``, whatever the run's seed."""
+
+    def initialise(model, split, cfg) -> None:
+        generator = torch.Generator().manual_seed(seed)
+        for layer in model.head.spdnet.bimap_layers:
+            w = layer.weight
+            w.copy_(Stiefel().random(*w.shape, dtype=w.dtype, generator=generator))
+
+    return initialise
 
 
 def set_leading_frame(model, basis: torch.Tensor) -> None:
     """First BiMap: basis' leading columns (N, n_1); later BiMaps: the leading coordinates, so that the
     product frame is basis' first 4 columns."""
-    with torch.no_grad():
-        for i, layer in enumerate(m for m in model.modules() if isinstance(m, BiMap)):
-            n_in, n_out = layer.weight.shape
-            start = basis[:, :n_out] if i == 0 else torch.eye(n_in, n_out, dtype=torch.float64)
-            layer.weight.copy_(start.to(layer.weight.dtype))
+    for i, layer in enumerate(model.head.spdnet.bimap_layers):
+        n_in, n_out = layer.weight.shape
+        start = basis[:, :n_out] if i == 0 else torch.eye(n_in, n_out, dtype=torch.float64)
+        layer.weight.copy_(start.to(layer.weight.dtype))
 
 
-def principal_frame_init(count: int = 256) -> None:
-    """Make every trained network's product frame the mean training covariance's leading eigenvectors."""
-    build = training_run.build_network
-
-    def build_with_principal_frame(cfg):
-        model, split = build(cfg)
-        datamodule = training_run.build_datamodule(cfg, cfg.data.objects[0], model, split)
-        datamodule.setup("fit")
-        train = datamodule._cached["train"]
-        batch = default_collate([train[i] for i in range(min(count, len(train)))])
-        model.eval()  # no BatchNorm statistics updated by this look at the data
-        with torch.no_grad():
-            mean_covariance = model.head.pool(split.suffix(batch["features"])).mean(0)
-        model.train()
-        set_leading_frame(model, torch.linalg.eigh(mean_covariance).eigenvectors.flip(-1).double())
-        return model, split
-
-    training_run.build_network = build_with_principal_frame
+def principal_frame(model, split, cfg, count: int = 256) -> None:
+    """The product frame: the mean training covariance's leading eigenvectors (first ``count`` samples)."""
+    datamodule = training_run.build_datamodule(cfg, cfg.data.objects[0], model, split)
+    datamodule.setup("fit")
+    train = datamodule._cached["train"]
+    batch = default_collate([train[i] for i in range(min(count, len(train)))])
+    model.eval()  # no BatchNorm statistics updated by this look at the data
+    mean_covariance = model.head.pool(split.suffix(batch["features"])).mean(0)
+    model.train()
+    set_leading_frame(model, torch.linalg.eigh(mean_covariance).eigenvectors.flip(-1).double())
 
 
 def dct_basis(height: int, width: int) -> torch.Tensor:
@@ -112,17 +111,9 @@ def dct_basis(height: int, width: int) -> torch.Tensor:
     return torch.stack([torch.outer(ys[:, ky], xs[:, kx]).flatten() for ky, kx in pairs], dim=1)
 
 
-def dct_frame_init() -> None:
-    """Make every trained network's product frame the 4 smoothest spatial weightings (2-D DCT)."""
-    build = training_run.build_network
-
-    def build_with_dct_frame(cfg):
-        model, split = build(cfg)
-        height, width = model.feature_shape[-2:]
-        set_leading_frame(model, dct_basis(height, width))
-        return model, split
-
-    training_run.build_network = build_with_dct_frame
+def dct_frame(model, split, cfg) -> None:
+    """The product frame: the 4 smoothest spatial weightings of the feature grid (2-D DCT)."""
+    set_leading_frame(model, dct_basis(*model.feature_shape[-2:]))
 
 
 def main() -> None:
@@ -135,8 +126,8 @@ def main() -> None:
     args = parser.parse_args()
     variants, names = VARIANTS, args.variants
     if args.head_init is not None:
-        inits = {"pca": principal_frame_init, "dct": dct_frame_init}
-        inits.get(args.head_init, lambda: fix_head_init(int(args.head_init)))()
+        frames = {"pca": principal_frame, "dct": dct_frame}
+        replace_head_frames(frames.get(args.head_init) or haar_frames(int(args.head_init)))
         variants = {f"{name}_head_init{args.head_init}": VARIANTS[name] for name in names}
         names = list(variants)
     STUDIES["seed_spread"] = Study(variants=variants, metric="add(-s)", paper_table="seed spread (issue 16)")

@@ -11,12 +11,13 @@ the trainer logged it).
 
 from __future__ import annotations
 
-import csv
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from cov2pose.viz import read_resumed_metrics_csvs
 
 KEYS = (
     ("add(-s)", "ADD(-S) %"),
@@ -42,13 +43,9 @@ def collect(study: Path) -> dict:
 
 
 def largest_gradient_norm(run: Path) -> float | None:
-    logs = sorted(run.glob("obj_*/logs/csv/version_*/metrics.csv"))
-    if not logs:
-        return None
-    with logs[-1].open(newline="") as f:
-        column = [row.get("train/grad_norm_max") for row in csv.DictReader(f)]
-    values = [float(v) for v in column if v]
-    return round(max(values), 1) if values else None
+    logs = sorted(run.glob("obj_*/logs/csv/version_*/metrics.csv"), key=lambda p: int(p.parent.name[8:]))
+    points = read_resumed_metrics_csvs(logs).get("train/grad_norm_max", []) if logs else []
+    return round(max(value for _, value in points), 1) if points else None
 
 
 def stats(values: list[float]) -> str:

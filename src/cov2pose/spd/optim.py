@@ -132,42 +132,41 @@ class MixedOptimizer(torch.optim.Optimizer):
             with torch.enable_grad():
                 loss = closure()
         for group in self.param_groups:
-            if group["stiefel"] and group.get("stiefel_method", "sgd") == "adam":
-                self._stiefel_adam_step(group)
-            elif group["stiefel"]:
-                self._stiefel_step(group)
+            if group["stiefel"]:
+                # a group saved before stiefel_method existed has no key: it was stepped by sgd
+                adam = group.get("stiefel_method", "sgd") == "adam"
+                (self._stiefel_adam_step if adam else self._stiefel_step)(group)
         if self._adam is not None:
             self._adam.step()
         return loss
 
-    def _stiefel_step(self, group: dict[str, Any]) -> None:
+    @staticmethod
+    def _tangent_gradients(group: dict[str, Any]):
+        """(param, its gradient projected on the tangent space) for each Stiefel parameter with a gradient."""
         for param in group["params"]:
             if param.grad is None:
                 continue
             if param.grad.is_sparse:
                 raise RuntimeError("MixedOptimizer does not support sparse gradients")
-            manifold = param.manifold
-            tangent = manifold.proju(param, param.grad)
-            param.copy_(manifold.retr(param, -group["lr"] * tangent, float64=group["qr_float64"]))
+            yield param, param.manifold.proju(param, param.grad)
+
+    def _stiefel_step(self, group: dict[str, Any]) -> None:
+        for param, tangent in self._tangent_gradients(group):
+            param.copy_(param.manifold.retr(param, -group["lr"] * tangent, float64=group["qr_float64"]))
 
     def _stiefel_adam_step(self, group: dict[str, Any]) -> None:
         beta1, beta2 = group["betas"]
-        for param in group["params"]:
-            if param.grad is None:
-                continue
-            if param.grad.is_sparse:
-                raise RuntimeError("MixedOptimizer does not support sparse gradients")
-            manifold, state = param.manifold, self.state[param]
+        for param, tangent in self._tangent_gradients(group):
+            state = self.state[param]
             if not state:
                 state["step"] = 0
                 state["exp_avg"] = torch.zeros_like(param)
                 state["exp_avg_sq"] = torch.zeros((), dtype=param.dtype, device=param.device)
             state["step"] += 1
-            tangent = manifold.proju(param, param.grad)
             state["exp_avg"].mul_(beta1).add_(tangent, alpha=1 - beta1)
             state["exp_avg_sq"].mul_(beta2).add_(tangent.pow(2).sum(), alpha=1 - beta2)
             mean = state["exp_avg"] / (1 - beta1 ** state["step"])
             scale = (state["exp_avg_sq"] / (1 - beta2 ** state["step"])).sqrt() + group["eps"]
-            moved = manifold.retr(param, -group["lr"] * mean / scale, float64=group["qr_float64"])
-            state["exp_avg"].copy_(manifold.proju(moved, state["exp_avg"]))
+            moved = param.manifold.retr(param, -group["lr"] * mean / scale, float64=group["qr_float64"])
+            state["exp_avg"].copy_(param.manifold.proju(moved, state["exp_avg"]))
             param.copy_(moved)
