@@ -76,3 +76,67 @@ def test_the_best_scored_detections_pair_with_the_instances_they_overlap():
     assert assign_detections(truth, []) == [None, None]
     # one instance, two detections: the better score is the estimator's, even if it overlaps less
     assert assign_detections(truth[:1], [weak, near_first]) == [near_first]
+
+
+def _estimate(inst, R=None, t=None):
+    return {
+        "scene_id": inst["scene_id"],
+        "im_id": inst["im_id"],
+        "obj_id": inst["obj_id"],
+        "score": 0.5,
+        "R": inst["R"] if R is None else R,
+        "t": inst["t"] if t is None else t,
+    }
+
+
+def _projected_extent(mesh, R, t, K):
+    """The box of the mesh's vertices by OpenCV's projection (a second implementation), unclipped."""
+    import cv2
+
+    rvec, _ = cv2.Rodrigues(np.asarray(R, np.float64))
+    uv = cv2.projectPoints(np.asarray(mesh.vertices, np.float64), rvec, np.asarray(t, np.float64), K, None)[0]
+    return uv.reshape(-1, 2).min(axis=0), uv.reshape(-1, 2).max(axis=0)
+
+
+def test_pose_boxes_are_the_image_clipped_extent_of_the_projected_model(tiny_bop):
+    from cov2pose.data.detections import detections_from_poses
+
+    root, truth = tiny_bop
+    tests = [inst for inst in truth["instances"] if inst["split"] == "test"]
+    HEIGHT, WIDTH = tests[0]["image"].shape[:2]
+    entries = detections_from_poses(root, "test", [_estimate(inst) for inst in tests])
+    assert len(entries) == len(tests)
+    for inst, entry in zip(tests, entries, strict=True):
+        lo, hi = _projected_extent(truth["meshes"][inst["obj_id"]], inst["R"], inst["t"], inst["K"])
+        lo, hi = np.maximum(lo, 0), np.minimum(hi, [WIDTH - 1, HEIGHT - 1])
+        assert entry["category_id"] == inst["obj_id"] and entry["image_id"] == inst["im_id"]
+        np.testing.assert_allclose(entry["bbox"], [lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]], atol=1e-6)
+        assert entry["score"] == 0.5
+    # moved so that its projected centre sits on the right border: the box ends there, half of it kept
+    inst = tests[0]
+    K, z = inst["K"], 500.0
+    t = np.array([(WIDTH - 1 - K[0, 2]) * z / K[0, 0], 0.0, z])
+    (entry,) = detections_from_poses(root, "test", [_estimate(inst, R=np.eye(3), t=t)])
+    lo, hi = _projected_extent(truth["meshes"][inst["obj_id"]], np.eye(3), t, K)
+    assert lo[0] < WIDTH - 1 < hi[0]
+    assert entry["bbox"][0] == pytest.approx(lo[0]) and entry["bbox"][0] + entry["bbox"][2] == WIDTH - 1
+
+
+def test_estimates_behind_the_camera_or_off_the_image_give_no_box(tiny_bop):
+    from cov2pose.data.detections import detections_from_poses
+
+    root, truth = tiny_bop
+    inst = next(inst for inst in truth["instances"] if inst["split"] == "test")
+    behind = _estimate(inst, t=np.array([0.0, 0.0, -500.0]))
+    straddling = _estimate(inst, t=np.array([0.0, 0.0, 10.0]))  # the 40 mm box crosses the camera plane
+    beside = _estimate(inst, t=np.array([5000.0, 0.0, 500.0]))
+    assert detections_from_poses(root, "test", [behind, straddling, beside]) == []
+
+
+def test_an_estimate_of_an_image_the_split_lacks_is_refused_by_name(tiny_bop):
+    from cov2pose.data.detections import detections_from_poses
+
+    root, truth = tiny_bop
+    inst = next(inst for inst in truth["instances"] if inst["split"] == "test")
+    with pytest.raises(ValueError, match=r"image 99 is not in scene_camera.json"):
+        detections_from_poses(root, "test", [{**_estimate(inst), "im_id": 99}])

@@ -189,3 +189,56 @@ def test_every_study_variant_is_a_valid_config_over_the_shipped_bases(base, tmp_
     assert load_config("benchmark").loss.translation_weight == 3.0
     no_term = study_configs(cfg, STUDIES["paper"], ["C_log_tangent_loss"], [0], tmp_path / "c")
     assert next(iter(no_term.values())).loss.translation_weight == 1.0
+
+
+SECOND_STAGE = ["demo.second_stage.enabled=true", "demo.second_stage.size=48", "data.objects=[1,4]"]
+
+
+def test_the_second_stage_crops_around_the_first_stages_estimates(tmp_path):
+    """The second stage on a first stage that estimated the true poses: every test target is boxed, one crop
+    model per object is trained and evaluated, and its poses come back in the source images' ids."""
+    from cov2pose.data.bop_io import load_scene
+    from cov2pose.data.results import read_results_csv, write_results_csv
+    from cov2pose.engine.studies.demo import BENCHMARK, demo_config, run_demo
+    from cov2pose.engine.studies.second_stage import run_second_stage
+
+    out, overrides = tmp_path / "bench", [*TINY_SYNTH, *TINY_MODEL, "data.objects=[1,4]"]
+    run_demo(out, overrides=overrides, progress=False, pipeline=BENCHMARK)
+    scene = load_scene(out / "data" / "test" / "000000")
+    truth = [{"scene_id": 0, "im_id": i.im_id, "obj_id": i.obj_id, "R": i.R, "t": i.t}
+             for i in scene.instances if i.obj_id in (1, 4)]  # fmt: skip
+    write_results_csv(out / "results.csv", truth)  # the first stage's estimates: the true poses
+    cfg = demo_config(out, [], [*overrides, *SECOND_STAGE], False, BENCHMARK)
+    second = run_second_stage(cfg, out, "benchmark", [*overrides, *SECOND_STAGE], False)
+    assert set(second["per_object"]) == {"1", "4"} and "second stage obj 4" in second["timing_s"]
+    boxes = json.loads((out / "second_stage" / "boxes.json").read_text())
+    assert len(boxes) == len(truth) == 6 and second["boxes"].endswith("6 boxes for 6 estimates")
+    crop_info = json.loads((out / "second_stage" / "obj_000004" / "crops" / "crop_info.json").read_text())
+    assert crop_info["size"] == 48 and crop_info["box"]["test"].startswith("detections of")
+    assert "jittered by up to 0.15" in crop_info["box"]["train_pbr"]
+    assert all(s["count"] == 3 and s.get("targets_missed", 0) == 0 for s in second["per_object"].values())
+    back = read_results_csv(out / "results_second_stage.csv")
+    assert sorted((r["obj_id"], r["im_id"]) for r in back) == sorted((r["obj_id"], r["im_id"]) for r in truth)
+    mean = np.mean([s["add(-s)"] for s in second["per_object"].values()])
+    assert second["mean"]["add(-s)"] == pytest.approx(mean)
+
+
+def test_a_first_stage_that_boxes_no_target_scores_zero_in_the_second(tmp_path):
+    """`benchmark` with demo.second_stage and an untrained first stage (its estimates behind the camera or
+    off the images): no crop model is trained, each object scores 0 with its targets missed, and the
+    report says so."""
+    from cov2pose.engine.studies.demo import BENCHMARK, run_demo
+
+    out = tmp_path / "bench"
+    metrics = run_demo(
+        out, overrides=[*TINY_SYNTH, *TINY_MODEL, *SECOND_STAGE], progress=False, pipeline=BENCHMARK
+    )
+    second = metrics["second_stage"]
+    if json.loads((out / "second_stage" / "boxes.json").read_text()):
+        pytest.skip("the untrained first stage boxed a target on this machine")
+    assert second["per_object"] == {o: {"add(-s)": 0.0, "count": 0, "targets_missed": 3} for o in ("1", "4")}
+    assert not (out / "second_stage" / "obj_000001" / "run").exists()
+    assert (out / "results_second_stage.csv").read_text().strip().startswith("scene_id")
+    report = (out / "report.md").read_text()
+    assert "## Second stage: crops around the first stage's estimates" in report
+    assert "| 1 | 0.0 | 0.0 | - | - | - | 3 |" in report and "second stage:" in report

@@ -22,8 +22,11 @@ def test_the_reference_lists_every_key_with_its_default(tmp_path):
         if not isinstance(values, dict):
             assert f"| `{section}` |" in text
             continue
-        for key in values:
-            assert f"| `{section}.{key}` |" in text or key == "scene"
+        for key, value in values.items():
+            if isinstance(value, dict) and f"## `{section}.{key}`" in text:  # a nested section's table
+                assert all(f"| `{section}.{key}.{sub}` |" in text for sub in value)
+            else:
+                assert f"| `{section}.{key}` |" in text
     for key in ("elevation", "background", "occluders"):
         assert f"| `synth.scene.{key}` |" in text
     assert "| `trainer.batch_size` | `8` | an integer >= 1 |" in text  # the paper's batch size

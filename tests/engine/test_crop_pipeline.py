@@ -101,3 +101,33 @@ def test_a_missed_target_scales_each_recall_and_adds_to_the_ar_targets():
     assert all(scores[k] == pytest.approx(50.0) for k in RECALL_KEYS)
     assert scores["ar"] == pytest.approx(50.0) and result["ar_counts"].targets == 6
     assert scores["rotation_error_deg_mean"] == 5.0 and scores["targets_missed"] == 2
+
+
+def test_a_whole_image_models_poses_become_the_crop_models_boxes(source, trained, tmp_path):
+    """`cov2pose boxes` on a results CSV (here the true poses, standing in for a first-stage model): each box
+    is the renderer's full-silhouette box (bbox_obj) within a pixel and a half, and `crop --detections` crops
+    the three test images around them; `boxes` never overwrites its output."""
+    from cov2pose.data.bop_io import load_scene
+    from cov2pose.data.results import write_results_csv
+
+    crops, _ = trained
+    scene = load_scene(source / "test" / "000000")
+    rows = [{"scene_id": 0, "im_id": i.im_id, "obj_id": i.obj_id, "score": 1.0, "R": i.R, "t": i.t}
+            for i in scene.instances if i.obj_id == 1]  # fmt: skip
+    csv, det = write_results_csv(tmp_path / "first_stage.csv", rows), tmp_path / "boxes.json"
+    assert main(["boxes", str(csv), str(source), str(det)]) == 0
+    entries = json.loads(det.read_text())
+    gt_info = json.loads((source / "test" / "000000" / "scene_gt_info.json").read_text())
+    assert len(entries) == len(rows) == 3
+    for row, entry in zip(rows, entries, strict=True):
+        assert entry["image_id"] == row["im_id"] and entry["category_id"] == 1
+        rendered = gt_info[str(row["im_id"])][0]["bbox_obj"]
+        np.testing.assert_allclose(entry["bbox"], rendered, atol=1.5)
+    focal = json.loads((crops / "crop_info.json").read_text())["focal"]
+    detected = tmp_path / "detected"
+    assert main(["crop", str(source), str(detected), "--objects", "1", "--size", "64", "--splits", "test",
+                 "--focal", str(focal), "--detections", str(det), "--no-progress"]) == 0  # fmt: skip
+    info = json.loads((detected / "crop_info.json").read_text())
+    assert info["box"]["test"].startswith("detections of") and info["targets_without_detection"] == {}
+    assert len(list((detected / "test" / "000000" / "rgb").iterdir())) == 3
+    assert main(["boxes", str(csv), str(source), str(det)]) == 2

@@ -29,7 +29,11 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     ),
     "crop": (
         "cov2pose.cli.crop",
-        "object-centred crops of a BOP dataset as a virtual camera (ground-truth 2D boxes)",
+        "object-centred crops of a BOP dataset as a virtual camera (ground-truth or detected 2D boxes)",
+    ),
+    "boxes": (
+        "cov2pose.cli.boxes",
+        "the 2D boxes of a results CSV's poses as a BOP detections file (a detector for crop --detections)",
     ),
     "demo": ("cov2pose.cli.demo", "synthesise data, train, evaluate: the whole pipeline on the CPU"),
     "benchmark": (

@@ -45,6 +45,8 @@ def run_pipeline(args: argparse.Namespace, pipeline) -> int:
         from cov2pose.engine.inference.bop_ar import AR_KEYS
 
         print(f"  BOP AR (%): {summarize(metrics, AR_KEYS)}")
+    if "second_stage" in metrics:
+        print(f"  second stage, crops around those estimates: {summarize(metrics['second_stage'])}")
     print(f"  report:       {out / 'report.md'}")
     print(f"  metrics:      {out / 'metrics.json'}   results (BOP19): {out / 'results.csv'}")
     print(f"  pictures:     {out / 'vis'}/  (prediction blue, ground truth green; training curves)")

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cov2pose.data.bop_io import BOPFormatError, load_json
+from cov2pose.data.bop_io import BOPFormatError, Scene, load_json
 
 ENTRY = "{scene_id, image_id, category_id, bbox: [x, y, w, h], score}"
 
@@ -98,3 +98,69 @@ def assign_detections(
     for row, col in zip(rows, cols, strict=True):
         assigned[row] = kept[col]
     return assigned
+
+
+def detections_from_poses(
+    root: str | os.PathLike,
+    split: str,
+    estimates: Sequence[dict],
+    models_dir: str | os.PathLike | None = None,
+) -> list[dict]:
+    """BOP detections from pose estimates: a first-stage model as the detector of a second, cropping one.
+
+    ``estimates``: rows of a results CSV of ``root``'s ``split`` (as :func:`cov2pose.data.results.
+    read_results_csv` gives them). Each becomes one entry ``{scene_id, image_id, category_id, bbox, score}``
+    whose box is the 2D box of the object model's vertices projected with the estimated pose and the image's
+    camera, clipped to the image (BOP's ``[x, y, w, h]``, ``w = x_max - x_min``), with the estimate's score.
+    An estimate with a vertex at or behind the camera plane, or projecting wholly outside its image, gives
+    no entry (its target becomes a miss). The boxes are amodal: an occluder does not shrink them, as it
+    shrinks ``bbox_visib``.
+    """
+    from cov2pose.data.bop_io import load_model_points, load_scene
+
+    root = Path(root)
+    points: dict[int, np.ndarray] = {}
+    scenes: dict[int, Scene] = {}
+    entries = []
+    for row in estimates:
+        scene_id, im_id, obj_id = row["scene_id"], row["im_id"], row["obj_id"]
+        if scene_id not in scenes:
+            scenes[scene_id] = load_scene(root / split / f"{scene_id:06d}")
+        if obj_id not in points:
+            points[obj_id] = load_model_points(root, obj_id, models_dir)
+        box = _projected_box(scenes[scene_id], im_id, points[obj_id], row["R"], row["t"])
+        if box is not None:
+            entries.append(
+                {
+                    "scene_id": scene_id,
+                    "image_id": im_id,
+                    "category_id": obj_id,
+                    "bbox": box,
+                    "score": row["score"],
+                }
+            )
+    return entries
+
+
+def _projected_box(
+    scene: Scene, im_id: int, points: np.ndarray, R: np.ndarray, t: np.ndarray
+) -> list[float] | None:
+    """The image-clipped box [x, y, w, h] of ``points`` (P, 3) posed by (R, t) in image ``im_id``, or None."""
+    from PIL import Image
+
+    if im_id not in scene.cam_K:
+        raise ValueError(f"{scene.scene_dir}: the estimate's image {im_id} is not in scene_camera.json")
+    camera = (points @ np.asarray(R).T + np.asarray(t)) @ scene.cam_K[im_id].T
+    if not (camera[:, 2] > 1e-6).all():
+        return None
+    uv = camera[:, :2] / camera[:, 2:]
+    path = scene.image_path(im_id)
+    if path is None:
+        raise FileNotFoundError(f"{scene.scene_dir}: no rgb/ or gray/ image {im_id:06d} to clip its box to")
+    with Image.open(path) as image:
+        width, height = image.size
+    lo = np.maximum(uv.min(axis=0), 0.0)
+    hi = np.minimum(uv.max(axis=0), [width - 1.0, height - 1.0])
+    if not (hi > lo).all():
+        return None
+    return [float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1])]

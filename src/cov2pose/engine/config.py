@@ -243,6 +243,29 @@ class SynthConfig(SynthSettings):
         return SynthSpec(**settings, seed=seed)
 
 
+class SecondStageConfig(Section):
+    """A second model per object, trained on object-centred crops and tested on crops around the first
+    (whole-image) model's estimates: `cov2pose demo` and `cov2pose benchmark` with ``enabled: true``
+    (docs/RECIPE.md, section 7). The first model is the detector: each test box is the projected model
+    at its estimated pose (`cov2pose boxes`); the training crops are around the ground-truth boxes."""
+
+    prefix: ClassVar[str] = "demo.second_stage"
+
+    enabled: bool = False
+    size: Annotated[int, Field(ge=8)] = 224
+    """The crops' side in pixels, and the second model's input size."""
+    jitter: Annotated[float, Field(ge=0.0, le=0.5)] = 0.15
+    """The training boxes' centres move by up to this share of the box (a detector's box is off centre)."""
+    box_scale: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = 1.5
+    """Crop side over the median training box side (sets the virtual camera's one focal length)."""
+    overrides: Annotated[
+        tuple[Annotated[str, Field(pattern="=")], ...],
+        Strict(False),
+        Expect("a list of KEY=VALUE overrides"),
+    ] = ()
+    """Overrides of the second model's training after the first's (e.g. trainer.max_epochs=4)."""
+
+
 class DemoConfig(Section):
     prefix: ClassVar[str] = "demo"
 
@@ -252,6 +275,7 @@ class DemoConfig(Section):
         Expect("a list of KEY=VALUE overrides"),
     ] = ()
     """Overrides applied by `cov2pose demo --quick` (and `cov2pose benchmark --quick`)."""
+    second_stage: SecondStageConfig = SecondStageConfig()
 
 
 class Config(Section):

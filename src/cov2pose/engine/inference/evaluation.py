@@ -200,7 +200,7 @@ def _write_outputs(out_dir: Path, targets, split: str, data_root: Path, results:
         "split": split,
         "data_root": str(data_root),
         "checkpoints": {str(t.obj_id): str(t.path) for t in targets},
-        "mean": _mean_scores({obj: r["scores"] for obj, r in results.items()}),
+        "mean": mean_over_objects({obj: r["scores"] for obj, r in results.items()}),
         "per_object": {str(obj): r["scores"] for obj, r in sorted(results.items())},
     }
     _add_dataset_ar(metrics, results)
@@ -222,13 +222,18 @@ def _write_outputs(out_dir: Path, targets, split: str, data_root: Path, results:
     return metrics
 
 
-def _mean_scores(per_object: dict[int, dict[str, Any]]) -> dict[str, float]:
+def mean_over_objects(per_object: dict[Any, dict[str, Any]]) -> dict[str, float]:
+    """The mean over objects of each numeric score that every object of ``per_object`` has (not the counts,
+    flags, diameters)."""
     skip = ("count", "symmetric", "diameter_mm", DEGENERATE_KEY, MISSED_KEY)
     first = next(iter(per_object.values()))
     keys = [
         k
         for k, v in first.items()
-        if k not in skip and isinstance(v, (int, float)) and not isinstance(v, bool)
+        if k not in skip
+        and isinstance(v, (int, float))
+        and not isinstance(v, bool)
+        and all(k in s for s in per_object.values())
     ]
     return {k: float(np.mean([float(s[k]) for s in per_object.values()])) for k in keys}
 

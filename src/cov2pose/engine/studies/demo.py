@@ -9,6 +9,10 @@ is a config of the library, not separate code. Output (``DIR``, default ``./cov2
     DIR/metrics.json   {"mean": {"add(-s)": %, ...}, "per_object": {"1": {...}}, "timing_s": {...}}
     DIR/report.md      the paper-style table, error statistics and timings
     DIR/vis/*.png      predicted (blue) and ground-truth (green) 3D boxes, accuracy and training curves
+
+With ``demo.second_stage.enabled`` a second model per object is trained on crops around the first one's
+estimates (:mod:`cov2pose.engine.studies.second_stage`): ``DIR/second_stage/``,
+``DIR/results_second_stage.csv`` and metrics.json's ``"second_stage"``.
 """
 
 from __future__ import annotations
@@ -67,7 +71,15 @@ class Pipeline:
 
 DEMO = Pipeline("demo", "cov2pose demo", MARKER)
 BENCHMARK = Pipeline("benchmark", "cov2pose benchmark", ".cov2pose-benchmark")
-OUTPUTS = ("run", "vis", "results.csv", "metrics.json", "report.md")
+OUTPUTS = (
+    "run",
+    "vis",
+    "results.csv",
+    "metrics.json",
+    "report.md",
+    "second_stage",
+    "results_second_stage.csv",
+)
 
 
 def demo_config(
@@ -122,6 +134,13 @@ def _run_pipeline(cfg, out: Path, quick, quick_overrides, overrides, progress, p
     tic = time.perf_counter()
     metrics = evaluate(out / "run", out / "data", out, split=cfg.data.test_split, progress=progress)
     timing["evaluate"] = time.perf_counter() - tic
+    if cfg.demo.second_stage.enabled:
+        from cov2pose.engine.studies.second_stage import run_second_stage
+
+        tic = time.perf_counter()
+        stage_overrides = [*quick_overrides, *overrides]
+        metrics["second_stage"] = run_second_stage(cfg, out, pipeline.config, stage_overrides, progress)
+        timing["second stage"] = time.perf_counter() - tic
     timing["total"] = sum(v for k, v in timing.items() if k != "train")
 
     for result in results:
@@ -176,6 +195,10 @@ def _demo_report(
 
     synth, model = cfg.synth, cfg.model
     report = render_report(metrics)
+    if "second_stage" in metrics:
+        from cov2pose.engine.studies.second_stage import second_stage_report
+
+        report += second_stage_report(metrics, metrics["second_stage"])
     report += f"\n## `{pipeline.command}` run\n\n"
     report += "\n".join(f"- {k}: {v:.1f} s" for k, v in timing.items()) + "\n"
     digest = metrics.get("dataset_digest") or {}

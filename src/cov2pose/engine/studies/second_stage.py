@@ -1,0 +1,132 @@
+"""A second stage for ``cov2pose demo`` / ``cov2pose benchmark``: crop around the first model's estimates.
+
+The whole-image model of the first stage is the detector (GDR-Net and CDPN crop around a detector's box and
+zoom in; here no detector is trained apart): each test target's box is the object model projected at the
+first stage's estimated pose (:func:`cov2pose.data.detections.detections_from_poses`). A second model per
+object is trained on virtual-camera crops around the ground-truth boxes of the training images, their
+centres jittered as a detector's boxes would be (:mod:`cov2pose.data.object_crop`), and evaluated on the
+crops around the first stage's boxes; its poses are mapped back to the source images. Output under ``DIR``::
+
+    DIR/second_stage/boxes.json            the first stage's boxes (a BOP detections file)
+    DIR/second_stage/obj_N/{crops,run,eval} the crops, the second model, its evaluation on the crops
+    DIR/results_second_stage.csv           the second stage's poses in the source images (BOP19)
+
+ADD(-S), the rotation and translation errors and AR's VSD and MSSD do not depend on the camera frame, so
+the crops' evaluation gives them for the source images too; AR_MSPD is in the crops' pixels.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cov2pose.engine.config import Config
+
+FOLDER, RESULTS = "second_stage", "results_second_stage.csv"
+
+
+def run_second_stage(
+    cfg: Config, out: Path, config_name: str, overrides: Sequence[str], progress: bool
+) -> dict[str, Any]:
+    """Crop, train and evaluate a second model per object from the first stage's ``out/results.csv``.
+
+    ``config_name`` and ``overrides``: the first stage's config and its overrides, which the second model's
+    training starts from (then ``demo.second_stage.overrides``, then its data, input size and folders).
+    Returns ``{"per_object", "mean", "boxes", "timing_s"}`` (the second stage's entry of metrics.json)."""
+    from cov2pose._files import write_text_atomic
+    from cov2pose.data.detections import detections_from_poses
+    from cov2pose.data.results import read_results_csv, write_results_csv
+    from cov2pose.engine.inference.evaluation import mean_over_objects
+
+    stage, root = cfg.demo.second_stage, out / FOLDER
+    root.mkdir(parents=True, exist_ok=True)
+    boxes = root / "boxes.json"
+    first = read_results_csv(out / "results.csv")
+    entries = detections_from_poses(out / "data", cfg.data.test_split, first)
+    write_text_atomic(boxes, json.dumps(entries, indent=1) + "\n")
+    per_object, rows, timing = {}, [], {}
+    for obj_id in cfg.data.objects:
+        tic = time.perf_counter()
+        scores, uncropped = _second_model(cfg, root, obj_id, boxes, [config_name, *overrides], progress)
+        timing[f"second stage obj {obj_id}"] = round(time.perf_counter() - tic, 1)
+        per_object[str(obj_id)] = scores
+        rows += [] if uncropped is None else read_results_csv(uncropped)
+    write_results_csv(out / RESULTS, rows)
+    return {
+        "per_object": per_object,
+        "mean": mean_over_objects(per_object),
+        "boxes": f"the first stage's estimates (results.csv) projected: {len(entries)} boxes for "
+        f"{len(first)} estimates",
+        "crop": stage.to_dict(),
+        "timing_s": timing,
+    }
+
+
+def _second_model(
+    cfg: Config, root: Path, obj_id: int, boxes: Path, base: Sequence[str], progress: bool
+) -> tuple[dict[str, Any], Path | None]:
+    """Crop, train, evaluate and map back one object's second model: (its scores, the uncropped CSV); an
+    object none of whose test targets the first stage boxed scores 0 without a second model (None)."""
+    from cov2pose.data.object_crop import CROP_INFO, CropSpec, crop_dataset, uncrop_results
+    from cov2pose.engine.config import load_config
+    from cov2pose.engine.inference.evaluation import MISSED_KEY, evaluate
+    from cov2pose.engine.training.run import TrainingFailed, train
+
+    stage, folder = cfg.demo.second_stage, root / f"obj_{obj_id:06d}"
+    crops, run, ev = folder / "crops", folder / "run", folder / "eval"
+    spec = CropSpec(size=stage.size, box_scale=stage.box_scale, jitter=stage.jitter, seed=cfg.seed)
+    splits = [*cfg.data.train_splits, cfg.data.test_split]
+    crop_dataset(root.parent / "data", crops, splits, [obj_id], spec, progress, boxes)
+    if not (crops / "test_targets_bop19.json").is_file():  # the first stage boxed none of its targets
+        missed = json.loads((crops / CROP_INFO).read_text(encoding="utf-8"))["targets_without_detection"]
+        return {"add(-s)": 0.0, "count": 0, MISSED_KEY: len(missed.get(cfg.data.test_split, []))}, None
+    config_name, *overrides = base
+    stage_cfg = load_config(
+        config_name,
+        [
+            *overrides,
+            *stage.overrides,
+            f"data.root={crops}",
+            f"data.objects=[{obj_id}]",
+            f"model.input_size=[{stage.size},{stage.size}]",
+            f"trainer.out_dir={run}",
+            f"trainer.progress_bar={str(progress).lower()}",
+            "data.cache_dir=null",
+        ],
+    )
+    (result,) = train(stage_cfg)
+    if result.status != "finished":
+        raise TrainingFailed(result.message)
+    metrics = evaluate(run, crops, ev, split=cfg.data.test_split, progress=progress)
+    uncropped = ev / "results_uncropped.csv"
+    uncrop_results(ev / "results.csv", crops, uncropped, split=cfg.data.test_split)
+    return metrics["per_object"][str(obj_id)], uncropped
+
+
+_COLUMNS = (("add(-s)", 1), ("rotation_error_deg_mean", 2), ("translation_error_mm_mean", 2), ("ar", 1))
+
+
+def _cell(scores: dict[str, Any], key: str, digits: int) -> str:
+    return f"{scores[key]:.{digits}f}" if key in scores else "-"
+
+
+def second_stage_report(first: dict[str, Any], second: dict[str, Any]) -> str:
+    """The report's section: each object's ADD(-S) and errors after the first and the second stage."""
+    lines = [
+        "\n## Second stage: crops around the first stage's estimates\n",
+        f"Test boxes: {second['boxes']}; training boxes: bbox_visib (ground truth), centres jittered by up "
+        f"to {second['crop']['jitter']} of the box; crops of {second['crop']['size']} px. AR_MSPD is in the "
+        "crops' pixels.\n",
+        "| object | ADD(-S) first | ADD(-S) second | rot. mean (deg) | trans. mean (mm) | AR | missed |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for obj, scores in second["per_object"].items():
+        before = first["per_object"].get(obj, {}).get("add(-s)", float("nan"))
+        cells = [_cell(scores, key, digits) for key, digits in _COLUMNS]
+        lines.append(f"| {obj} | {before:.1f} | {' | '.join(cells)} | {scores.get('targets_missed', 0)} |")
+    mean = second["mean"]
+    lines.append(f"| mean | {first['mean']['add(-s)']:.1f} | {mean['add(-s)']:.1f} | | | | |")
+    return "\n".join(lines) + "\n"
