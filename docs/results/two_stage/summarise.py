@@ -69,6 +69,30 @@ def collect(data: Path, out: Path, dest: Path, obj_id: int) -> dict | None:
     return row
 
 
+def duck_without_jitter(data: Path, here: Path) -> dict:
+    """The duck's row from the crop model of docs/results/crop_duck (trained without jitter) on the boxes
+    of the shipped whole-image model (duck_no_jitter/): the duck's jittered run was not made."""
+    crop, ours = here.parent / "crop_duck", here / "duck_no_jitter"
+    offsets = box_offsets(data, ours / "boxes_from_tw3.json", 1)
+
+    def scores(path: Path) -> dict:
+        return json.loads(path.read_text())["per_object"]["1"]
+
+    def split(path: Path) -> dict:
+        return json.loads(path.read_text())["1"]
+
+    return {
+        "object": "1 duck (crop model without jitter)",
+        "whole": whole_image_metrics(1),
+        "det": scores(ours / "metrics_spd_crop_on_tw3_boxes.json"),
+        "gt": scores(crop / "metrics_spd.json"),
+        "det_split": split(ours / "error_split_spd_crop_on_tw3_boxes.json"),
+        "gt_split": split(crop / "error_split_spd.json"),
+        "offset_median": float(np.median(offsets)),
+        "offset_p90": float(np.percentile(offsets, 90)),
+    }
+
+
 def table(rows: list[dict]) -> str:
     head = (
         "| object | whole image (stage 1) | **two stages** (crop on stage-1 boxes) "
@@ -97,17 +121,17 @@ def table(rows: list[dict]) -> str:
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig, ax = plt.subplots(figsize=(7, 4))
     x = np.arange(len(rows))
     for i, (kind, label) in enumerate(
         (("whole", "whole image"), ("det", "two stages"), ("gt", "crop, GT boxes (bound)"))
     ):
         ax.bar(x + (i - 1) * 0.27, [r[kind]["add(-s)"] for r in rows], 0.27, label=label)
     ax.axhline(70, color="k", lw=0.8, ls="--")
-    ax.set_xticks(x, [r["object"] for r in rows])
+    ax.set_xticks(x, [r["object"].replace("(crop model without jitter)", "(no jitter)") for r in rows])
     ax.set_ylabel("test ADD(-S) %")
-    ax.set_ylim(0, 100)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.set_ylim(0, 105)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=8)
     ax.set_title("benchmark, SPD head, seed 0, 8 + 8 epochs (2-core CPU)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -119,6 +143,8 @@ def main(argv: list[str]) -> int:
     rows = []
     for obj_id in (1, 2, 3, 4):
         row = collect(data, out, dest, obj_id)
+        if row is None and obj_id == 1:
+            row = duck_without_jitter(data, Path(__file__).resolve().parent)
         if row is None:
             print(f"object {obj_id}: not finished, left out")
         else:
