@@ -35,7 +35,7 @@ def run_second_stage(
 
     ``config_name`` and ``overrides``: the first stage's config and its overrides, which the second model's
     training starts from (then ``demo.second_stage.overrides``, then its data, input size and folders).
-    Returns ``{"per_object", "mean", "boxes", "timing_s"}`` (the second stage's entry of metrics.json)."""
+    Returns ``{"per_object", "mean", "boxes", "crop", "timing_s"}`` (metrics.json's ``"second_stage"``)."""
     from cov2pose._files import write_text_atomic
     from cov2pose.data.detections import detections_from_poses
     from cov2pose.data.results import read_results_csv, write_results_csv
@@ -50,7 +50,7 @@ def run_second_stage(
     per_object, rows, timing = {}, [], {}
     for obj_id in cfg.data.objects:
         tic = time.perf_counter()
-        scores, uncropped = _second_model(cfg, root, obj_id, boxes, [config_name, *overrides], progress)
+        scores, uncropped = _second_model(cfg, root, obj_id, boxes, (config_name, overrides), progress)
         timing[f"second stage obj {obj_id}"] = round(time.perf_counter() - tic, 1)
         per_object[str(obj_id)] = scores
         rows += [] if uncropped is None else read_results_csv(uncropped)
@@ -66,7 +66,12 @@ def run_second_stage(
 
 
 def _second_model(
-    cfg: Config, root: Path, obj_id: int, boxes: Path, base: Sequence[str], progress: bool
+    cfg: Config,
+    root: Path,
+    obj_id: int,
+    boxes: Path,
+    first_config: tuple[str, Sequence[str]],
+    progress: bool,
 ) -> tuple[dict[str, Any], Path | None]:
     """Crop, train, evaluate and map back one object's second model: (its scores, the uncropped CSV); an
     object none of whose test targets the first stage boxed scores 0 without a second model (None)."""
@@ -83,7 +88,7 @@ def _second_model(
     if not (crops / "test_targets_bop19.json").is_file():  # the first stage boxed none of its targets
         missed = json.loads((crops / CROP_INFO).read_text(encoding="utf-8"))["targets_without_detection"]
         return {"add(-s)": 0.0, "count": 0, MISSED_KEY: len(missed.get(cfg.data.test_split, []))}, None
-    config_name, *overrides = base
+    config_name, overrides = first_config  # the first stage's config and overrides
     stage_cfg = load_config(
         config_name,
         [
