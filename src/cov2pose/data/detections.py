@@ -148,12 +148,13 @@ def _projected_box(
     """The image-clipped box [x, y, w, h] of ``points`` (P, 3) posed by (R, t) in image ``im_id``, or None."""
     from PIL import Image
 
+    from cov2pose.render import project_points
+
     if im_id not in scene.cam_K:
         raise ValueError(f"{scene.scene_dir}: the estimate's image {im_id} is not in scene_camera.json")
-    camera = (points @ np.asarray(R).T + np.asarray(t)) @ scene.cam_K[im_id].T
-    if not (camera[:, 2] > 1e-6).all():
+    uv = project_points(points, scene.cam_K[im_id], R, t)  # NaN where a vertex is not in front
+    if np.isnan(uv).any():
         return None
-    uv = camera[:, :2] / camera[:, 2:]
     path = scene.image_path(im_id)
     if path is None:
         raise FileNotFoundError(f"{scene.scene_dir}: no rgb/ or gray/ image {im_id:06d} to clip its box to")

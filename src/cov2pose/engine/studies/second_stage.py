@@ -120,6 +120,8 @@ def _cell(scores: dict[str, Any], key: str, digits: int) -> str:
 
 def second_stage_report(first: dict[str, Any], second: dict[str, Any]) -> str:
     """The report's section: each object's ADD(-S) and errors after the first and the second stage."""
+    from cov2pose.engine.inference.evaluation import MISSED_KEY
+
     lines = [
         "\n## Second stage: crops around the first stage's estimates\n",
         f"Test boxes: {second['boxes']}; training boxes: bbox_visib (ground truth), centres jittered by up "
@@ -131,7 +133,7 @@ def second_stage_report(first: dict[str, Any], second: dict[str, Any]) -> str:
     for obj, scores in second["per_object"].items():
         before = first["per_object"].get(obj, {}).get("add(-s)", float("nan"))
         cells = [_cell(scores, key, digits) for key, digits in _COLUMNS]
-        lines.append(f"| {obj} | {before:.1f} | {' | '.join(cells)} | {scores.get('targets_missed', 0)} |")
+        lines.append(f"| {obj} | {before:.1f} | {' | '.join(cells)} | {scores.get(MISSED_KEY, 0)} |")
     mean = second["mean"]
     lines.append(f"| mean | {first['mean']['add(-s)']:.1f} | {mean['add(-s)']:.1f} | | | | |")
     return "\n".join(lines) + "\n"
