@@ -50,6 +50,20 @@ def tiny_dataset(tmp_path_factory):
     return root
 
 
+@pytest.fixture(scope="session")
+def depth_dataset(tmp_path_factory):
+    """Duck (no symmetry) and cup (continuous symmetry) in 3 test images of 128 x 96, with depth (the AR's
+    and the scorer's tests)."""
+    from cov2pose.data.synthetic import generate_dataset
+
+    root = tmp_path_factory.mktemp("ar") / "data"
+    generate_dataset(
+        root, objects=["duck", "cup"], width=128, height=96, occluders=1, progress=False, n_train=0,
+        n_test=3, preview=False,
+    )  # fmt: skip
+    return root
+
+
 @pytest.fixture
 def small_synth(tmp_path):
     """Render a small BOP dataset of the named catalogue objects (12 training, 2 test images)."""

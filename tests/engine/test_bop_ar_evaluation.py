@@ -13,19 +13,6 @@ from cov2pose.data.bop import BOPObjectDataset
 from cov2pose.engine.inference.bop_ar import object_recall_counts
 
 
-@pytest.fixture(scope="module")
-def depth_dataset(tmp_path_factory):
-    """Duck (no symmetry) and cup (continuous symmetry) in 3 test images of 128 x 96, with depth."""
-    from cov2pose.data.synthetic import generate_dataset
-
-    root = tmp_path_factory.mktemp("ar") / "data"
-    generate_dataset(
-        root, objects=["duck", "cup"], width=128, height=96, occluders=1, progress=False, n_train=0,
-        n_test=3, preview=False,
-    )  # fmt: skip
-    return root
-
-
 def _truth(root, obj_id: int):
     dataset = BOPObjectDataset(root, "test", obj_id, min_visib_fract=0.0)
     R, t = dataset.poses()

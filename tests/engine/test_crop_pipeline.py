@@ -89,14 +89,14 @@ def test_targets_a_detector_missed_fail_every_recall_of_the_evaluation(source, t
 def test_a_missed_target_scales_each_recall_and_adds_to_the_ar_targets():
     """Closed forms: 3 of 4 estimates correct and 2 targets missed is 50%; AR counts gain 2 targets."""
     from cov2pose.engine.inference.bop_ar import RecallCounts
-    from cov2pose.engine.inference.evaluation import RECALL_KEYS, _count_missed_targets
+    from cov2pose.engine.inference.evaluation import RECALL_KEYS, count_missed_targets
 
     tp = {name: np.full(10, 3) for name in ("vsd", "mssd", "mspd")}
     result = {
         "scores": {**{k: 75.0 for k in RECALL_KEYS}, "count": 4, "rotation_error_deg_mean": 5.0},
         "ar_counts": RecallCounts(tp, 4),
     }
-    _count_missed_targets(result, 2)
+    count_missed_targets(result, 2)
     scores = result["scores"]
     assert all(scores[k] == pytest.approx(50.0) for k in RECALL_KEYS)
     assert scores["ar"] == pytest.approx(50.0) and result["ar_counts"].targets == 6

@@ -45,6 +45,11 @@ def _argv(command, folder, train_argv, command_argv):
         return ["ablate", "--study", "paper", "--config", "demo", "--out", str(folder), "--no-progress"]
     if command == "figure1":
         return ["figure1", "--out", str(folder), "--no-progress"]
+    if command == "score":  # the results of an evaluate beside the folder
+        evaluated = folder.parent / "evaluated"
+        assert main(command_argv("evaluate", evaluated, "--no-progress", "--num-vis", "0")) == 0
+        data = command_argv("evaluate", folder)[3]
+        return ["score", str(evaluated / "results.csv"), "--data", data, "--out", str(folder)]
     return [command, "--out", str(folder), "--quick", "--no-progress"]
 
 
@@ -59,6 +64,7 @@ def _argv(command, folder, train_argv, command_argv):
         "benchmark",
         "ablate",
         "figure1",
+        "score",
     ],
 )
 def test_every_writing_command_refuses_a_folder_it_did_not_write(

@@ -22,6 +22,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("cov2pose.cli.synth", "write a synthetic BOP dataset rendered on the CPU"),
     "train": ("cov2pose.cli.train", "train a Cov2Pose model from a YAML config"),
     "evaluate": ("cov2pose.cli.evaluate", "evaluate a checkpoint on a dataset split"),
+    "score": (
+        "cov2pose.cli.score",
+        "ADD(-S) and the BOP AR of any method's BOP19 results CSV on a BOP split (no model needed)",
+    ),
     "predict": ("cov2pose.cli.predict", "predict poses for images without ground truth"),
     "export": (
         "cov2pose.cli.export",

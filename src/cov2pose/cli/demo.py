@@ -40,13 +40,14 @@ def run_pipeline(args: argparse.Namespace, pipeline) -> int:
     timing = ", ".join(f"{k} {v:.0f} s" for k, v in metrics["timing_s"].items())
     print()
     print(f"{pipeline.command} finished ({timing})")
+    if "first_stage" in metrics:
+        print(f"  first stage (whole image), ADD(-S): {summarize(metrics['first_stage'])}")
+        print("  second stage (crops around the first stage's estimates), the results below:")
     print(f"  ADD(-S) on the test split: {summarize(metrics)}")
     if "ar_mssd" in metrics["mean"]:
         from cov2pose.engine.inference.bop_ar import AR_KEYS
 
         print(f"  BOP AR (%): {summarize(metrics, AR_KEYS)}")
-    if "second_stage" in metrics:
-        print(f"  second stage, crops around those estimates: {summarize(metrics['second_stage'])}")
     print(f"  report:       {out / 'report.md'}")
     print(f"  metrics:      {out / 'metrics.json'}   results (BOP19): {out / 'results.csv'}")
     print(f"  pictures:     {out / 'vis'}/  (prediction blue, ground truth green; training curves)")

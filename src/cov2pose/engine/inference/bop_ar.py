@@ -28,7 +28,10 @@ THRESHOLDS = {
 
 
 @dataclass
-class _Target:
+class Target:
+    """One target image of an object: how many of its instances to estimate, the annotated ones, and the
+    estimates made for that image (BOP's ``inst_count`` of test_targets_bop19.json)."""
+
     scene_id: int
     im_id: int
     inst_count: int
@@ -83,7 +86,7 @@ def object_recall_counts(
     points = load_model_points(root, obj_id, models_dir)
     sym_R, sym_t = bop_ar.symmetry_transformations(info)
     split_dir = Path(root) / split
-    targets, cameras = _targets(root, split, obj_id, keys)
+    targets, cameras = split_targets(root, split, obj_id, keys)
     pairs = [(t, e, g) for t in targets for e in t.estimates for g in range(len(t.gts))]
     R_gt = np.array([t.gts[g].R for t, _, g in pairs]).reshape(-1, 3, 3)
     t_gt = np.array([t.gts[g].t for t, _, g in pairs]).reshape(-1, 3)
@@ -102,7 +105,7 @@ def object_recall_counts(
     return counts, reason
 
 
-def _targets(root: Path, split: str, obj_id: int, keys) -> tuple[list[_Target], dict]:
+def split_targets(root: Path, split: str, obj_id: int, keys) -> tuple[list[Target], dict]:
     """The object's targets in the split with their GT instances and estimates; per scene its cameras."""
     from cov2pose.data.bop_io import list_scene_ids, load_json, load_scene, load_test_targets
 
@@ -134,11 +137,11 @@ def _targets(root: Path, split: str, obj_id: int, keys) -> tuple[list[_Target], 
                 )
             count = listed[(scene_id, im_id)] if listed is not None else len(gts.get(im_id, []))
             found = by_image.get((scene_id, im_id), [])
-            targets.append(_Target(scene_id, im_id, count, gts.get(im_id, []), found))
+            targets.append(Target(scene_id, im_id, count, gts.get(im_id, []), found))
     return targets, cameras
 
 
-def _image_width(split_dir: Path, targets: list[_Target]) -> int:
+def _image_width(split_dir: Path, targets: list[Target]) -> int:
     """Width of the split's images (MSPD's thresholds scale with it), read from one image's header."""
     from PIL import Image
 
@@ -207,7 +210,7 @@ def _vsd_errors(root, models_dir, obj_id, info, pairs, cameras, R_pred, t_pred, 
     return bop_ar.vsd_settings(out)
 
 
-def _count(targets: list[_Target], pairs, errors: dict, scores: np.ndarray) -> RecallCounts:
+def _count(targets: list[Target], pairs, errors: dict, scores: np.ndarray) -> RecallCounts:
     """Match every target's estimates to its instances under each error; sum the true positives."""
     counts = RecallCounts({name: np.zeros(len(THRESHOLDS[name]), np.int64) for name in errors})
     offset = 0

@@ -203,7 +203,7 @@ def _write_outputs(out_dir: Path, targets, split: str, data_root: Path, results:
         "mean": mean_over_objects({obj: r["scores"] for obj, r in results.items()}),
         "per_object": {str(obj): r["scores"] for obj, r in sorted(results.items())},
     }
-    _add_dataset_ar(metrics, results)
+    add_dataset_ar(metrics, results)
     if metrics["kind"] == "bop":
         from cov2pose.data.object_crop import crop_provenance
 
@@ -266,7 +266,7 @@ def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> di
     if kind == "bop":
         from cov2pose.data.object_crop import crop_provenance
 
-        _count_missed_targets(
+        count_missed_targets(
             result, crop_provenance(options.data_root, options.split)[1].get(target.obj_id, 0)
         )
     _save_pictures(target, predictions, options.vis_dir)
@@ -276,7 +276,7 @@ def _evaluate_object(target: CheckpointOnData, options: EvaluationOptions) -> di
 RECALL_KEYS = (ADD_S_KEY, "auc_add-s", "auc_add(-s)", "add", "add-s")
 
 
-def _count_missed_targets(result: dict[str, Any], missed: int) -> None:
+def count_missed_targets(result: dict[str, Any], missed: int) -> None:
     """Targets that a cropped dataset's detections missed (they have no image to estimate from) count as
     failures in every recall, as the BOP evaluator counts a target without an estimate; the error
     statistics stay those of the estimates made."""
@@ -346,17 +346,36 @@ def _bop_scores(
 ) -> tuple[dict[str, Any], np.ndarray]:
     """ADD(-S), AUCs and error statistics of one object, and its ADD(-S) errors relative to the diameter."""
     from cov2pose.data.bop import load_model_points
-    from cov2pose.metrics import add_batch, adi_batch, object_scores, translation_error
 
     card = target.card
     points = np.asarray(load_model_points(data_root, target.obj_id), dtype=np.float64)
     # card.diameter is None for a BOP card without a diameter (float(None) raises): to narrow here
-    diameter, symmetric = float(card.diameter), card.symmetric  # type: ignore[arg-type]
+    diameter = float(card.diameter)  # type: ignore[arg-type]
     poses = (found.R_pred, found.t_pred, found.R_gt, found.t_gt)
+    return pose_scores(*poses, points, diameter, card.symmetric, card.symmetries)
+
+
+def pose_scores(
+    R_pred: np.ndarray,
+    t_pred: np.ndarray,
+    R_gt: np.ndarray,
+    t_gt: np.ndarray,
+    points: np.ndarray,
+    diameter: float,
+    symmetric: bool,
+    symmetries: dict | None,
+) -> tuple[dict[str, Any], np.ndarray]:
+    """metrics.json's ADD(-S), AUCs and error statistics of N estimated poses (R (N, 3, 3), t (N, 3) mm)
+    against the true ones, and the ADD(-S) errors (N,) relative to the diameter. ``points`` (P, 3) mm: the
+    model; ``symmetric``: ADD-S for ADD(-S); ``symmetries`` (:func:`symmetry_rotations`): the rotation
+    error is the least over them."""
+    from cov2pose.metrics import add_batch, adi_batch, object_scores, translation_error
+
+    poses = (R_pred, t_pred, R_gt, t_gt)
     add_err, adi_err = add_batch(*poses, points), adi_batch(*poses, points)
     paper = object_scores(add_err, adi_err, diameter, symmetric)
-    rot = _rotation_error_deg(found.R_pred, found.R_gt, card.symmetries if symmetric else None)
-    trans = np.asarray(translation_error(found.t_pred, found.t_gt))
+    rot = _rotation_error_deg(R_pred, R_gt, symmetries if symmetric else None)
+    trans = np.asarray(translation_error(t_pred, t_gt))
     add_s = adi_err if symmetric else add_err
     scores = {
         ADD_S_KEY: float(paper["ADD(-S)"]),
@@ -368,9 +387,9 @@ def _bop_scores(
         "rotation_error_deg_median": float(np.median(rot)),
         "translation_error_mm_mean": float(trans.mean()),
         "translation_error_mm_median": float(np.median(trans)),
-        "depth_error_mm_mean": float(np.abs(found.t_pred[:, 2] - found.t_gt[:, 2]).mean()),
+        "depth_error_mm_mean": float(np.abs(t_pred[:, 2] - t_gt[:, 2]).mean()),
         "symmetric": symmetric,
-        "rotation_error_up_to_symmetry": bool(symmetric and card.symmetries),
+        "rotation_error_up_to_symmetry": bool(symmetric and symmetries),
         "diameter_mm": diameter,
     }
     return scores, add_s / diameter
@@ -398,7 +417,7 @@ def _ar_scores(target: CheckpointOnData, options: EvaluationOptions, found: Pred
     )
 
 
-def _add_dataset_ar(metrics: dict[str, Any], results: dict) -> None:
+def add_dataset_ar(metrics: dict[str, Any], results: dict) -> None:
     """AR over all targets of the evaluated objects into metrics["mean"] (BOP's per-dataset recall adds up
     true positives and targets, it is not a mean over objects) and, if so, why VSD is missing."""
     counted = [r["ar_counts"] for r in results.values() if "ar_counts" in r]
@@ -495,12 +514,7 @@ def render_report(metrics: dict[str, Any]) -> str:
         ]
         for obj_id, s in sorted(per_object.items()):
             mark = "*" if s.get("rotation_error_up_to_symmetry") else ""
-            lines.append(
-                f"| {obj_id}{mark} | {s['count']} "
-                f"| {s['rotation_error_deg_mean']:.1f} / {s['rotation_error_deg_median']:.1f}"
-                f" | {s['translation_error_mm_mean']:.1f} / {s['translation_error_mm_median']:.1f}"
-                f" | {s['depth_error_mm_mean']:.1f} |"
-            )
+            lines.append(f"| {obj_id}{mark} | {s['count']} | " + " | ".join(_error_cells(s)) + " |")
         if any(s.get("rotation_error_up_to_symmetry") for s in per_object.values()):
             lines += ["", "\\* rotation error up to the symmetries declared in models_info.json"]
     else:
@@ -521,10 +535,25 @@ def render_report(metrics: dict[str, Any]) -> str:
     lines += _crop_report_lines(metrics, per_object)
     lines += [
         "",
-        "Pictures: `vis/` (prediction blue, ground truth green); results: `results.csv` (BOP19).",
+        f"Estimates scored: `{metrics['results']}` (BOP19)."
+        if "results" in metrics  # cov2pose score: a results CSV, no model and no pictures
+        else "Pictures: `vis/` (prediction blue, ground truth green); results: `results.csv` (BOP19).",
         "",
     ]
     return "\n".join(lines)
+
+
+def _error_cells(scores: dict[str, Any]) -> list[str]:
+    """The error table's cells of one object; "-" where it has no estimate to take errors of."""
+
+    def cell(*keys: str) -> str:
+        return " / ".join(f"{scores[k]:.1f}" if k in scores else "-" for k in keys)
+
+    return [
+        cell("rotation_error_deg_mean", "rotation_error_deg_median"),
+        cell("translation_error_mm_mean", "translation_error_mm_median"),
+        cell("depth_error_mm_mean"),
+    ]
 
 
 def _crop_report_lines(metrics: dict[str, Any], per_object: dict[int, dict[str, Any]]) -> list[str]:

@@ -11,13 +11,15 @@ is a config of the library, not separate code. Output (``DIR``, default ``./cov2
     DIR/vis/*.png      predicted (blue) and ground-truth (green) 3D boxes, accuracy and training curves
 
 With ``demo.second_stage.enabled`` a second model per object is trained on crops around the first one's
-estimates (:mod:`cov2pose.engine.studies.second_stage`): ``DIR/second_stage/``,
-``DIR/results_second_stage.csv`` and metrics.json's ``"second_stage"``.
+estimates (:mod:`cov2pose.engine.studies.second_stage`): ``DIR/results.csv`` and metrics.json's scores are
+then the second stage's, ``DIR/results_first_stage.csv`` and metrics.json's ``"first_stage"`` the first's,
+``DIR/second_stage/`` holds the crops and the second models.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import time
 from collections.abc import Sequence
@@ -78,7 +80,8 @@ OUTPUTS = (
     "metrics.json",
     "report.md",
     "second_stage",
-    "results_second_stage.csv",
+    "results_first_stage.csv",
+    "results_second_stage.csv",  # the second stage's poses before results.csv held them: a rerun clears it
 )
 
 
@@ -135,11 +138,13 @@ def _run_pipeline(cfg, out: Path, quick, quick_overrides, overrides, progress, p
     metrics = evaluate(out / "run", out / "data", out, split=cfg.data.test_split, progress=progress)
     timing["evaluate"] = time.perf_counter() - tic
     if cfg.demo.second_stage.enabled:
-        from cov2pose.engine.studies.second_stage import run_second_stage
+        from cov2pose.engine.studies.second_stage import FIRST_RESULTS, run_second_stage, two_stage_metrics
 
         tic = time.perf_counter()
+        os.replace(out / "results.csv", out / FIRST_RESULTS)
         stage_overrides = [*quick_overrides, *overrides]
-        metrics["second_stage"] = run_second_stage(cfg, out, pipeline.config, stage_overrides, progress)
+        second = run_second_stage(cfg, out, pipeline.config, stage_overrides, progress)
+        metrics = two_stage_metrics(cfg, out, metrics, second)
         timing["second stage"] = time.perf_counter() - tic
     timing["total"] = sum(v for k, v in timing.items() if k != "train")
 
@@ -198,7 +203,7 @@ def _demo_report(
     if "second_stage" in metrics:
         from cov2pose.engine.studies.second_stage import second_stage_report
 
-        report += second_stage_report(metrics, metrics["second_stage"])
+        report += second_stage_report(metrics)
     report += f"\n## `{pipeline.command}` run\n\n"
     report += "\n".join(f"- {k}: {v:.1f} s" for k, v in timing.items()) + "\n"
     digest = metrics.get("dataset_digest") or {}

@@ -7,12 +7,14 @@ object is trained on virtual-camera crops around the ground-truth boxes of the t
 centres jittered as a detector's boxes would be (:mod:`cov2pose.data.object_crop`), and evaluated on the
 crops around the first stage's boxes; its poses are mapped back to the source images. Output under ``DIR``::
 
+    DIR/results_first_stage.csv            the first stage's poses (BOP19)
     DIR/second_stage/boxes.json            the first stage's boxes (a BOP detections file)
     DIR/second_stage/obj_N/{crops,run,eval} the crops, the second model, its evaluation on the crops
-    DIR/results_second_stage.csv           the second stage's poses in the source images (BOP19)
+    DIR/results.csv                        the second stage's poses in the source images (BOP19)
 
-ADD(-S), the rotation and translation errors and AR's VSD and MSSD do not depend on the camera frame, so
-the crops' evaluation gives them for the source images too; AR_MSPD is in the crops' pixels.
+metrics.json's ``mean`` and ``per_object`` score ``DIR/results.csv`` on the source images
+(:func:`cov2pose.engine.inference.scoring.score_results`: ADD(-S), the errors, AR with MSPD in the source
+pixels; a target without a box is a miss), ``first_stage`` holds the first stage's, ``second_stage`` how.
 """
 
 from __future__ import annotations
@@ -25,26 +27,27 @@ from typing import Any
 
 from cov2pose.engine.config import Config
 
-FOLDER, RESULTS = "second_stage", "results_second_stage.csv"
+FOLDER, FIRST_RESULTS = "second_stage", "results_first_stage.csv"
 
 
 def run_second_stage(
     cfg: Config, out: Path, config_name: str, overrides: Sequence[str], progress: bool
 ) -> dict[str, Any]:
-    """Crop, train and evaluate a second model per object from the first stage's ``out/results.csv``.
+    """Crop, train and evaluate a second model per object from the first stage's poses (``out/``
+    FIRST_RESULTS); write its poses in the source images to ``out/results.csv``.
 
     ``config_name`` and ``overrides``: the first stage's config and its overrides, which the second model's
     training starts from (then ``demo.second_stage.overrides``, then its data, input size and folders).
-    Returns ``{"per_object", "mean", "boxes", "crop", "timing_s"}`` (metrics.json's ``"second_stage"``)."""
+    Returns ``{"per_object" (scores on the crops), "boxes", "crop", "timing_s"}``: metrics.json's
+    ``"second_stage"``."""
     from cov2pose._files import write_text_atomic
     from cov2pose.data.detections import detections_from_poses
     from cov2pose.data.results import read_results_csv, write_results_csv
-    from cov2pose.engine.inference.evaluation import mean_over_objects
 
     stage, root = cfg.demo.second_stage, out / FOLDER
     root.mkdir(parents=True, exist_ok=True)
     boxes = root / "boxes.json"
-    first = read_results_csv(out / "results.csv")
+    first = read_results_csv(out / FIRST_RESULTS)
     entries = detections_from_poses(out / "data", cfg.data.test_split, first)
     write_text_atomic(boxes, json.dumps(entries, indent=1) + "\n")
     per_object, rows, timing = {}, [], {}
@@ -54,15 +57,31 @@ def run_second_stage(
         timing[f"second stage obj {obj_id}"] = round(time.perf_counter() - tic, 1)
         per_object[str(obj_id)] = scores
         rows += [] if uncropped is None else read_results_csv(uncropped)
-    write_results_csv(out / RESULTS, rows)
+    write_results_csv(out / "results.csv", rows)
     return {
         "per_object": per_object,
-        "mean": mean_over_objects(per_object),
-        "boxes": f"the first stage's estimates (results.csv) projected: {len(entries)} boxes for "
+        "boxes": f"the first stage's estimates ({FIRST_RESULTS}) projected: {len(entries)} boxes for "
         f"{len(first)} estimates",
         "crop": stage.to_dict(),
         "timing_s": timing,
     }
+
+
+def two_stage_metrics(
+    cfg: Config, out: Path, first: dict[str, Any], second: dict[str, Any]
+) -> dict[str, Any]:
+    """metrics.json of both stages: the second stage's poses (``out/results.csv``) scored on the source
+    images as ``mean`` / ``per_object``, the first stage's scores as ``first_stage``, ``second`` (what
+    :func:`run_second_stage` returned) as ``second_stage``."""
+    from cov2pose.engine.inference.scoring import score_results
+
+    final = score_results(out / "results.csv", out / "data", cfg.data.test_split, cfg.data.objects)
+    scored = ("mean", "per_object", "ar_targets", "vsd_unavailable")
+    metrics = {k: v for k, v in first.items() if k not in scored}
+    metrics.update({k: final[k] for k in scored if k in final})
+    metrics["first_stage"] = {**{k: first[k] for k in scored if k in first}, "results": FIRST_RESULTS}
+    metrics["second_stage"] = second
+    return metrics
 
 
 def _second_model(
@@ -118,22 +137,25 @@ def _cell(scores: dict[str, Any], key: str, digits: int) -> str:
     return f"{scores[key]:.{digits}f}" if key in scores else "-"
 
 
-def second_stage_report(first: dict[str, Any], second: dict[str, Any]) -> str:
-    """The report's section: each object's ADD(-S) and errors after the first and the second stage."""
+def second_stage_report(metrics: dict[str, Any]) -> str:
+    """The report's section: each object's ADD(-S) after the first stage and after both (the tables above:
+    both), with the second's errors, AR and the targets the first stage's boxes missed."""
     from cov2pose.engine.inference.evaluation import MISSED_KEY
 
+    first, second = metrics["first_stage"], metrics["second_stage"]
     lines = [
-        "\n## Second stage: crops around the first stage's estimates\n",
-        f"Test boxes: {second['boxes']}; training boxes: bbox_visib (ground truth), centres jittered by up "
-        f"to {second['crop']['jitter']} of the box; crops of {second['crop']['size']} px. AR_MSPD is in the "
-        "crops' pixels.\n",
-        "| object | ADD(-S) first | ADD(-S) second | rot. mean (deg) | trans. mean (mm) | AR | missed |",
+        "\n## Two stages: crops around the first stage's estimates\n",
+        "The tables above score the second stage's poses in the source images (`results.csv`); the first "
+        f"(whole-image) stage's are in `{first['results']}`, its pictures in `vis/`. Test boxes: "
+        f"{second['boxes']}; training boxes: bbox_visib (ground truth), centres jittered by up to "
+        f"{second['crop']['jitter']} of the box; crops of {second['crop']['size']} px.\n",
+        "| object | ADD(-S) first | ADD(-S) both | rot. mean (deg) | trans. mean (mm) | AR | missed |",
         "|---|---|---|---|---|---|---|",
     ]
-    for obj, scores in second["per_object"].items():
+    for obj, scores in metrics["per_object"].items():
         before = first["per_object"].get(obj, {}).get("add(-s)", float("nan"))
         cells = [_cell(scores, key, digits) for key, digits in _COLUMNS]
         lines.append(f"| {obj} | {before:.1f} | {' | '.join(cells)} | {scores.get(MISSED_KEY, 0)} |")
-    mean = second["mean"]
+    mean = metrics["mean"]
     lines.append(f"| mean | {first['mean']['add(-s)']:.1f} | {mean['add(-s)']:.1f} | | | | |")
     return "\n".join(lines) + "\n"
