@@ -16,6 +16,8 @@ TINY_MODEL = [
     "trainer.max_epochs=1",
     "trainer.batch_size=4",
 ]
+SMALL_SECOND_STAGE = ["demo.second_stage.size=48", "demo.second_stage.overrides=[trainer.max_epochs=1]"]
+SECOND_STAGE = ["demo.second_stage.enabled=true", *SMALL_SECOND_STAGE, "data.objects=[1,4]"]
 
 
 def test_benchmark_config_is_lm_like_with_four_kinds_of_object():
@@ -29,19 +31,22 @@ def test_benchmark_config_is_lm_like_with_four_kinds_of_object():
     assert scene.inplane[0] <= -45.0 and scene.inplane[1] >= 45.0
     assert scene.min_visib_fract <= 0.3 and cfg.synth.occluders >= 1
     assert cfg.optim.schedule == "cosine" and cfg.loss.kind == "symmetric"
+    assert cfg.demo.second_stage.enabled  # two stages: the whole-image model is the crop model's detector
 
 
 def test_benchmark_runs_end_to_end_and_reports_each_object(tmp_path):
     from cov2pose.engine.studies.demo import BENCHMARK, run_demo
 
     out = tmp_path / "bench"
-    metrics = run_demo(out, overrides=[*TINY_SYNTH, *TINY_MODEL], progress=False, pipeline=BENCHMARK)
-    assert set(metrics["per_object"]) == {"1", "2", "3", "4"}
+    overrides = [*TINY_SYNTH, *TINY_MODEL, *SMALL_SECOND_STAGE]
+    metrics = run_demo(out, overrides=overrides, progress=False, pipeline=BENCHMARK)
+    assert set(metrics["per_object"]) == set(metrics["first_stage"]["per_object"]) == {"1", "2", "3", "4"}
+    assert (out / "results_first_stage.csv").is_file() and (out / "second_stage" / "boxes.json").is_file()
     info = json.loads((out / "data" / "models" / "models_info.json").read_text())
     assert "symmetries_continuous" in info["2"] and "symmetries_continuous" not in info["1"]
     assert not any(key.startswith("symmetries") for key in info["4"])  # the printed box: its print breaks all
     assert metrics["per_object"]["2"]["symmetric"] and not metrics["per_object"]["1"]["symmetric"]
-    stages = {"train obj 1", "train obj 2", "train obj 3", "train obj 4", "evaluate"}
+    stages = {"train obj 1", "train obj 2", "train obj 3", "train obj 4", "evaluate", "second stage"}
     assert stages <= set(metrics["timing_s"])
     report = (out / "report.md").read_text()
     assert "cov2pose benchmark" in report and "train obj 4" in report
@@ -191,23 +196,22 @@ def test_every_study_variant_is_a_valid_config_over_the_shipped_bases(base, tmp_
     assert next(iter(no_term.values())).loss.translation_weight == 1.0
 
 
-SECOND_STAGE = ["demo.second_stage.enabled=true", "demo.second_stage.size=48", "data.objects=[1,4]"]
-
-
 def test_the_second_stage_crops_around_the_first_stages_estimates(tmp_path):
     """The second stage on a first stage that estimated the true poses: every test target is boxed, one crop
     model per object is trained and evaluated, and its poses come back in the source images' ids."""
     from cov2pose.data.bop_io import load_scene
     from cov2pose.data.results import read_results_csv, write_results_csv
     from cov2pose.engine.studies.demo import BENCHMARK, demo_config, run_demo
-    from cov2pose.engine.studies.second_stage import run_second_stage
+    from cov2pose.engine.studies.second_stage import FIRST_RESULTS, run_second_stage, two_stage_metrics
 
     out, overrides = tmp_path / "bench", [*TINY_SYNTH, *TINY_MODEL, "data.objects=[1,4]"]
-    run_demo(out, overrides=overrides, progress=False, pipeline=BENCHMARK)
+    run_demo(
+        out, overrides=[*overrides, "demo.second_stage.enabled=false"], progress=False, pipeline=BENCHMARK
+    )
     scene = load_scene(out / "data" / "test" / "000000")
     truth = [{"scene_id": 0, "im_id": i.im_id, "obj_id": i.obj_id, "R": i.R, "t": i.t}
              for i in scene.instances if i.obj_id in (1, 4)]  # fmt: skip
-    write_results_csv(out / "results.csv", truth)  # the first stage's estimates: the true poses
+    write_results_csv(out / FIRST_RESULTS, truth)  # the first stage's estimates: the true poses
     cfg = demo_config(out, [], [*overrides, *SECOND_STAGE], False, BENCHMARK)
     second = run_second_stage(cfg, out, "benchmark", [*overrides, *SECOND_STAGE], False)
     assert set(second["per_object"]) == {"1", "4"} and "second stage obj 4" in second["timing_s"]
@@ -217,10 +221,18 @@ def test_the_second_stage_crops_around_the_first_stages_estimates(tmp_path):
     assert crop_info["size"] == 48 and crop_info["box"]["test"].startswith("detections of")
     assert "jittered by up to 0.15" in crop_info["box"]["train_pbr"]
     assert all(s["count"] == 3 and s.get("targets_missed", 0) == 0 for s in second["per_object"].values())
-    back = read_results_csv(out / "results_second_stage.csv")
+    back = read_results_csv(out / "results.csv")
     assert sorted((r["obj_id"], r["im_id"]) for r in back) == sorted((r["obj_id"], r["im_id"]) for r in truth)
-    mean = np.mean([s["add(-s)"] for s in second["per_object"].values()])
-    assert second["mean"]["add(-s)"] == pytest.approx(mean)
+    first = {"mean": {"add(-s)": 100.0}, "per_object": {"1": {"add(-s)": 100.0}}, "dataset": "synthetic"}
+    metrics = two_stage_metrics(cfg, out, first, second)  # the second stage's poses scored on the source
+    assert (
+        set(metrics["per_object"]) == {"1", "4"}
+        and metrics["first_stage"]["per_object"] == first["per_object"]
+    )
+    for scores in metrics["per_object"].values():  # its poses' ADD(-S) errors scored against the truth
+        assert scores["count"] == 3 and 0.0 <= scores["add(-s)"] <= 100.0 and "ar_mspd" in scores
+    mean = np.mean([s["add(-s)"] for s in metrics["per_object"].values()])
+    assert metrics["mean"]["add(-s)"] == pytest.approx(mean) and metrics["dataset"] == "synthetic"
 
 
 def test_a_first_stage_that_boxes_no_target_scores_zero_in_the_second(tmp_path):
@@ -238,7 +250,14 @@ def test_a_first_stage_that_boxes_no_target_scores_zero_in_the_second(tmp_path):
         pytest.skip("the untrained first stage boxed a target on this machine")
     assert second["per_object"] == {o: {"add(-s)": 0.0, "count": 0, "targets_missed": 3} for o in ("1", "4")}
     assert not (out / "second_stage" / "obj_000001" / "run").exists()
-    assert (out / "results_second_stage.csv").read_text().strip().startswith("scene_id")
+    assert (out / "results.csv").read_text().strip() == "scene_id,im_id,obj_id,score,R,t,time"
+    assert (out / "results_first_stage.csv").read_text().count("\n") == 1 + 2 * 3  # the first stage's poses
+    for obj in ("1", "4"):  # no estimate in results.csv: every target a miss, no error statistics
+        scores = metrics["per_object"][obj]
+        assert scores["add(-s)"] == 0.0 and scores["targets_missed"] == 3 and scores["ar_mssd"] == 0.0
+        assert (
+            "rotation_error_deg_mean" not in scores and "add(-s)" in metrics["first_stage"]["per_object"][obj]
+        )
     report = (out / "report.md").read_text()
-    assert "## Second stage: crops around the first stage's estimates" in report
-    assert "| 1 | 0.0 | 0.0 | - | - | - | 3 |" in report and "second stage:" in report
+    assert "## Two stages: crops around the first stage's estimates" in report
+    assert "| 1 | 0.0 | 0.0 | - | - | 0.0 | 3 |" in report and "second stage:" in report

@@ -13,6 +13,13 @@
 #   the head (one stage: ~66 degrees of rotation error after 4 epochs, two: ~30, three: 24 after 2 of 4
 #   epochs), Adam at 1e-3 with a warm-up and a cosine decay that ends with the budget, the symmetry-aware
 #   rotation loss (plain eq. 10 for objects without symmetries).
+# - two stages (docs/RECIPE.md, section 7b): the whole-image model (3 epochs) is the detector, a second
+#   model per object (4 epochs) is trained on 224 x 224 crops around jittered ground-truth boxes and tested
+#   on crops around the first stage's estimates; results.csv and metrics.json score the second stage's poses
+#   in the source images, results_first_stage.csv / metrics.json's first_stage the whole image's. Four-object
+#   mean ADD(-S) at seed 0 on a 2-core CPU: 3 + 4 epochs (~30 min per object) 80.4%, against 64.2 for the
+#   paper's whole-image single stage at 8 epochs (29-33 min; demo.second_stage.enabled=false
+#   trainer.max_epochs=8 runs it).
 name: benchmark
 seed: 0
 synth:
@@ -65,7 +72,7 @@ optim:
   schedule: cosine
 trainer:
   out_dir: cov2pose-benchmark/run
-  max_epochs: 8  # 29-33 min per object at 207-264 s an epoch (2-core CPU, 2026-12-22); 2x slower CPUs need ~60
+  max_epochs: 3  # the first stage; with the second's 4: ~31 min per object on the 2-core CPU of 2026-12-22
   batch_size: 32
   accelerator: cpu
   log_every_n_steps: 20
@@ -74,3 +81,7 @@ demo:
     - synth.n_train=600
     - synth.n_test=60
     - trainer.max_epochs=1
+    - demo.second_stage.overrides=[trainer.max_epochs=1]
+  second_stage:
+    enabled: true
+    overrides: [trainer.max_epochs=4]  # the crop model's epochs (at the first stage's recipe otherwise)

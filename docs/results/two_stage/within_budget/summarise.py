@@ -7,7 +7,7 @@
 DATA: the benchmark's data folder; RUN: a benchmark output folder (its metrics.json and results CSVs: the
 first stage's in results_first_stage.csv and the second's in results.csv, or, as written before
 `cov2pose score` existed, results.csv and results_second_stage.csv). Writes OUT/results_stage{1,2}.csv (the
-runs' rows together), OUT/scored_stage{1,2}.json and OUT/table.md.
+runs' rows together), OUT/scored_stage{1,2}.json, OUT/table.md and OUT/within_budget.png.
 """
 
 from __future__ import annotations
@@ -73,7 +73,34 @@ def main(data: Path, out: Path, runs: list[Path]) -> None:
         f"{mean1['ar']:.1f} / {mean2['ar']:.1f} (all targets) | | |"
     )
     (out / "table.md").write_text("\n".join(lines) + "\n")
+    plot(out)
     print("\n".join(lines))
+
+
+def plot(out: Path) -> None:
+    """OUT/within_budget.png: ADD(-S) per object after the first stage and after both, from the scores."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    scored = {s: json.loads((out / f"scored_stage{s}.json").read_text()) for s in (1, 2)}
+    objects = list(scored[2]["per_object"])
+    x = np.arange(len(objects) + 1)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for offset, stage, label in ((-0.2, 1, "whole image, 3 epochs"), (0.2, 2, "two stages, 3 + 4 epochs")):
+        values = [scored[stage]["per_object"][o]["add(-s)"] for o in objects] + [scored[stage]["mean"]["add(-s)"]]
+        ax.bar(x + offset, values, width=0.4, label=label)
+    ax.axhline(70.0, color="grey", linestyle="--", linewidth=1, label="the goal: 70% mean")
+    ax.set_xticks(x, [f"obj {o}" for o in objects] + ["mean"])
+    ax.set_ylabel("ADD(-S) %")
+    ax.set_ylim(0, 100)
+    ax.set_title("cov2pose benchmark within ~30 min per object (seed 0, 2-core CPU)", fontsize=10)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3)
+    fig.tight_layout()
+    fig.savefig(out / "within_budget.png", dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
