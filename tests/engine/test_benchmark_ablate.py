@@ -32,6 +32,8 @@ def test_benchmark_config_is_lm_like_with_four_kinds_of_object():
     assert scene.min_visib_fract <= 0.3 and cfg.synth.occluders >= 1
     assert cfg.optim.schedule == "cosine" and cfg.loss.kind == "symmetric"
     assert cfg.demo.second_stage.enabled  # two stages: the whole-image model is the crop model's detector
+    quick = load_config("benchmark", list(cfg.demo.quick))  # --quick: one epoch of each stage
+    assert quick.trainer.max_epochs == 1 and quick.demo.second_stage.overrides == ("trainer.max_epochs=1",)
 
 
 def test_benchmark_runs_end_to_end_and_reports_each_object(tmp_path):
