@@ -36,6 +36,20 @@ def test_benchmark_config_is_lm_like_with_four_kinds_of_object():
     assert quick.trainer.max_epochs == 1 and quick.demo.second_stage.overrides == ("trainer.max_epochs=1",)
 
 
+def test_the_first_stage_gets_its_share_of_the_budget_only_in_two_stages(tmp_path):
+    """benchmark.yaml's single stage (cov2pose train) trains 8 epochs; `cov2pose benchmark` with the second
+    stage trains the first 3; the command line's overrides win over that share."""
+    from cov2pose.engine.config import load_config
+    from cov2pose.engine.studies.demo import BENCHMARK, demo_config
+
+    assert load_config("benchmark").trainer.max_epochs == 8
+    assert demo_config(tmp_path, [], [], False, BENCHMARK).trainer.max_epochs == 3
+    single = demo_config(tmp_path, [], ["demo.second_stage.enabled=false"], False, BENCHMARK)
+    assert single.trainer.max_epochs == 8
+    assert demo_config(tmp_path, [], ["trainer.max_epochs=2"], False, BENCHMARK).trainer.max_epochs == 2
+    assert demo_config(tmp_path, ["trainer.max_epochs=1"], [], False, BENCHMARK).trainer.max_epochs == 1
+
+
 def test_benchmark_runs_end_to_end_and_reports_each_object(tmp_path):
     from cov2pose.engine.studies.demo import BENCHMARK, run_demo
 

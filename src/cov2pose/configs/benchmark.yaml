@@ -18,8 +18,8 @@
 #   on crops around the first stage's estimates; results.csv and metrics.json score the second stage's poses
 #   in the source images, results_first_stage.csv / metrics.json's first_stage the whole image's. Four-object
 #   mean ADD(-S) at seed 0 on a 2-core CPU: 3 + 4 epochs (~30 min per object) 80.4%, against 64.2 for the
-#   paper's whole-image single stage at 8 epochs (29-33 min; demo.second_stage.enabled=false
-#   trainer.max_epochs=8 runs it).
+#   paper's whole-image single stage at 8 epochs (29-33 min; demo.second_stage.enabled=false runs it, and
+#   `cov2pose train benchmark` trains it).
 name: benchmark
 seed: 0
 synth:
@@ -72,7 +72,7 @@ optim:
   schedule: cosine
 trainer:
   out_dir: cov2pose-benchmark/run
-  max_epochs: 3  # the first stage; with the second's 4: ~31 min per object on the 2-core CPU of 2026-12-22
+  max_epochs: 8  # a single stage (cov2pose train): 29-33 min per object on the 2-core CPU of 2026-12-22
   batch_size: 32
   accelerator: cpu
   log_every_n_steps: 20
@@ -82,6 +82,7 @@ demo:
     - synth.n_test=60
     - trainer.max_epochs=1
     - demo.second_stage.overrides=[trainer.max_epochs=1]
-  second_stage:
+  second_stage:  # `cov2pose benchmark`: 3 + 4 epochs, ~30 min per object on the same CPU
     enabled: true
-    overrides: [trainer.max_epochs=4]  # the crop model's epochs (at the first stage's recipe otherwise)
+    first_stage_overrides: [trainer.max_epochs=3]  # the whole-image model: the detector
+    overrides: [trainer.max_epochs=4]  # the crop model (at the first stage's recipe otherwise)

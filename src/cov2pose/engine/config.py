@@ -265,6 +265,14 @@ class SecondStageConfig(Section):
         Expect("a list of KEY=VALUE overrides"),
     ] = ()
     """Overrides of the second model's training after the first's (e.g. trainer.max_epochs=4)."""
+    first_stage_overrides: Annotated[
+        tuple[Annotated[str, Field(pattern="=")], ...],
+        Strict(False),
+        Expect("a list of KEY=VALUE overrides"),
+    ] = ()
+    """Overrides of the first (whole-image) model's training when the second stage is on, before the
+    command line's: how the two stages share the budget (e.g. trainer.max_epochs=3). `cov2pose train`
+    and a single stage do not read them."""
 
 
 class DemoConfig(Section):

@@ -92,13 +92,16 @@ def demo_config(
     progress: bool,
     pipeline: Pipeline = DEMO,
 ) -> Config:
-    """The pipeline's config with ``quick_overrides``, ``overrides``, and the folders under ``out``."""
+    """The pipeline's config with ``quick_overrides``, ``overrides``, and the folders under ``out``; with
+    the second stage on, ``demo.second_stage.first_stage_overrides`` come first (the first stage's share)."""
     from cov2pose.engine.config import load_config
 
+    stage = load_config(pipeline.config, [*quick_overrides, *overrides]).demo.second_stage
+    first = list(stage.first_stage_overrides) if stage.enabled else []
     folders = [f"data.root={out / 'data'}", f"trainer.out_dir={out / 'run'}"]
     return load_config(
         pipeline.config,
-        [*quick_overrides, *overrides, *folders, f"trainer.progress_bar={str(progress).lower()}"],
+        [*first, *quick_overrides, *overrides, *folders, f"trainer.progress_bar={str(progress).lower()}"],
     )
 
 
