@@ -77,7 +77,7 @@ trainer:
   accelerator: cpu
   log_every_n_steps: 20
 demo:
-  quick:  # `cov2pose benchmark --quick`: a smoke run of the whole benchmark pipeline (minutes, low accuracy)
+  quick:  # `cov2pose benchmark --quick`: a smoke run of both stages (~10 min on a 2-core CPU, low accuracy)
     - synth.n_train=600
     - synth.n_test=60
     - trainer.max_epochs=1
