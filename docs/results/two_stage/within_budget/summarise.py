@@ -31,11 +31,11 @@ def timings(runs: list[Path]) -> dict[str, dict[str, float]]:
     the run's first-stage evaluation, its second stage (cropping, caching, training, evaluation)."""
     out = {}
     for run in runs:
-        timing = json.loads((run / "metrics.json").read_text())["timing_s"]
+        metrics = json.loads((run / "metrics.json").read_text())
+        timing, second = metrics["timing_s"], metrics["second_stage"]["timing_s"]
         for key, seconds in timing.items():
             if key.startswith("train obj "):
                 obj = key.removeprefix("train obj ")
-                second = json.loads((run / "metrics.json").read_text())["second_stage"]["timing_s"]
                 out[obj] = {
                     "first": seconds,
                     "evaluate (run)": timing["evaluate"],
