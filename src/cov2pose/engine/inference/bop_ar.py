@@ -72,10 +72,11 @@ def vsd_unavailable_reason(split_dir: Path, scene_ids) -> str | None:
 
 
 def object_recall_counts(
-    root: Path, split: str, obj_id: int, keys, R_pred, t_pred, scores, with_vsd: bool = True
+    root: Path, split: str, obj_id: int, keys, R_pred, t_pred, scores, with_vsd: bool = True, split_found=None
 ) -> tuple[RecallCounts, str | None]:
     """Recall counts of one object's predictions (N poses, their (scene_id, im_id) keys and scores) and why
-    VSD was left out (None when it was computed)."""
+    VSD was left out (None when it was computed). ``split_found``: :func:`split_targets` of these ``keys``
+    when the caller has it already."""
     from cov2pose.data.bop_io import find_models_dir, load_model_points, load_models_info
 
     models_dir = find_models_dir(root, prefer_eval=True)
@@ -86,7 +87,7 @@ def object_recall_counts(
     points = load_model_points(root, obj_id, models_dir)
     sym_R, sym_t = bop_ar.symmetry_transformations(info)
     split_dir = Path(root) / split
-    targets, cameras = split_targets(root, split, obj_id, keys)
+    targets, cameras = split_found or split_targets(root, split, obj_id, keys)
     pairs = [(t, e, g) for t in targets for e in t.estimates for g in range(len(t.gts))]
     R_gt = np.array([t.gts[g].R for t, _, g in pairs]).reshape(-1, 3, 3)
     t_gt = np.array([t.gts[g].t for t, _, g in pairs]).reshape(-1, 3)

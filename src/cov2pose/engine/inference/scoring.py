@@ -86,7 +86,8 @@ def _score_object(
     from cov2pose.engine.inference.evaluation import count_missed_targets, pose_scores
 
     keys = [(int(r["scene_id"]), int(r["im_id"])) for r in rows]
-    targets, _ = split_targets(root, split, obj_id, keys)
+    found = split_targets(root, split, obj_id, keys)
+    targets = found[0]
     total = sum(t.inst_count for t in targets)
     if total == 0:
         return None
@@ -108,7 +109,7 @@ def _score_object(
         R_all, t_all = _poses(rows)
         confidences = np.array([float(r.get("score", 1.0)) for r in rows])
         counts, result["vsd_unavailable"] = object_recall_counts(
-            root, split, obj_id, keys, R_all, t_all, confidences
+            root, split, obj_id, keys, R_all, t_all, confidences, split_found=found
         )
         result["ar_counts"] = counts
         scores.update(counts.scores())
