@@ -7,7 +7,8 @@
 DATA: the benchmark's data folder; RUN: a benchmark output folder (its metrics.json and results CSVs: the
 first stage's in results_first_stage.csv and the second's in results.csv, or, as written before
 `cov2pose score` existed, results.csv and results_second_stage.csv). Writes OUT/results_stage{1,2}.csv (the
-runs' rows together), OUT/scored_stage{1,2}.json, OUT/table.md and OUT/within_budget.png.
+runs' rows together), OUT/scored_stage{1,2}.json, OUT/table.md and OUT/within_budget.png (titled with the
+runs' pose head, read from RUN/run/config.yaml).
 """
 
 from __future__ import annotations
@@ -44,6 +45,16 @@ def timings(runs: list[Path]) -> dict[str, dict[str, float]]:
     return out
 
 
+def pose_head(runs: list[Path]) -> str:
+    """The runs' ``model.head`` (one for all of them: a table compares objects, not heads)."""
+    import yaml
+
+    heads = {yaml.safe_load((run / "run" / "config.yaml").read_text())["model"]["head"] for run in runs}
+    if len(heads) != 1:
+        sys.exit(f"the runs were trained with different heads {sorted(heads)}: summarise each head apart")
+    return heads.pop()
+
+
 def main(data: Path, out: Path, runs: list[Path]) -> None:
     out.mkdir(parents=True, exist_ok=True)
     scored, objects = {}, sorted(int(o) for o in timings(runs))
@@ -55,8 +66,8 @@ def main(data: Path, out: Path, runs: list[Path]) -> None:
         (out / f"scored_stage{stage}.json").write_text(json.dumps(scored[stage], indent=2) + "\n")
     times = timings(runs)
     lines = [
-        "| object | stage 1 (whole image, 3 epochs) | **two stages** (+ crop model, 4 epochs) | two stages: rot / "
-        "trans mean | AR stage 1 / two stages | missed | wall time: stage 1 train + stage 2 (min) |",
+        "| object | stage 1 (whole image, 3 epochs) | **two stages** (+ crop model, 4 epochs) | "
+        "two stages: rot / trans mean | AR stage 1 / two stages | missed | wall time: stage 1 train + stage 2 (min) |",
         "|---|---|---|---|---|---|---|",
     ]
     for obj, second in scored[2]["per_object"].items():
@@ -73,11 +84,11 @@ def main(data: Path, out: Path, runs: list[Path]) -> None:
         f"{mean1['ar']:.1f} / {mean2['ar']:.1f} (all targets) | | |"
     )
     (out / "table.md").write_text("\n".join(lines) + "\n")
-    plot(out)
+    plot(out, pose_head(runs))
     print("\n".join(lines))
 
 
-def plot(out: Path) -> None:
+def plot(out: Path, head: str) -> None:
     """OUT/within_budget.png: ADD(-S) per object after the first stage and after both, from the scores."""
     import matplotlib
 
@@ -90,13 +101,17 @@ def plot(out: Path) -> None:
     x = np.arange(len(objects) + 1)
     fig, ax = plt.subplots(figsize=(7, 4))
     for offset, stage, label in ((-0.2, 1, "whole image, 3 epochs"), (0.2, 2, "two stages, 3 + 4 epochs")):
-        values = [scored[stage]["per_object"][o]["add(-s)"] for o in objects] + [scored[stage]["mean"]["add(-s)"]]
+        values = [scored[stage]["per_object"][o]["add(-s)"] for o in objects] + [
+            scored[stage]["mean"]["add(-s)"]
+        ]
         ax.bar(x + offset, values, width=0.4, label=label)
     ax.axhline(70.0, color="grey", linestyle="--", linewidth=1, label="the goal: 70% mean")
     ax.set_xticks(x, [f"obj {o}" for o in objects] + ["mean"])
     ax.set_ylabel("ADD(-S) %")
     ax.set_ylim(0, 100)
-    ax.set_title("cov2pose benchmark within ~30 min per object (seed 0, 2-core CPU)", fontsize=10)
+    ax.set_title(
+        f"cov2pose benchmark within ~30 min per object, {head} head (seed 0, 2-core CPU)", fontsize=10
+    )
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3)
     fig.tight_layout()
     fig.savefig(out / "within_budget.png", dpi=110)
