@@ -56,6 +56,7 @@ def pose_head(runs: list[Path]) -> str:
 
 
 def main(data: Path, out: Path, runs: list[Path]) -> None:
+    head = pose_head(runs)  # before the scoring: runs of different heads are refused at once
     out.mkdir(parents=True, exist_ok=True)
     scored, objects = {}, sorted(int(o) for o in timings(runs))
     for stage in (1, 2):
@@ -84,7 +85,7 @@ def main(data: Path, out: Path, runs: list[Path]) -> None:
         f"{mean1['ar']:.1f} / {mean2['ar']:.1f} (all targets) | | |"
     )
     (out / "table.md").write_text("\n".join(lines) + "\n")
-    plot(out, pose_head(runs))
+    plot(out, head)
     print("\n".join(lines))
 
 
