@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-HEADS = (("SPD head", 0), ("GAP + MLP", 1))
+HEADS = ("SPD head", "GAP + MLP")
 
 
 def scores(folder: Path) -> dict[int, dict]:
@@ -47,28 +47,30 @@ def main(spd_dir: Path, gap_dir: Path, out: Path) -> None:
         "|---|---|---|---|---|---|---|",
         *(row(o, spd, gap, o) for o in objects),
     ]
-    if len(objects) == len(spd[2]["per_object"]) == len(gap[2]["per_object"]):
+    same_objects = len(objects) == len(spd[2]["per_object"]) == len(gap[2]["per_object"])
+    if same_objects:  # a mean over different objects is no comparison
         lines.append(row(f"mean of {len(objects)}", spd, gap, None))
     out.mkdir(parents=True, exist_ok=True)
     (out / "heads.md").write_text("\n".join(lines) + "\n")
-    plot(spd, gap, objects, out / "heads.png")
+    plot(spd, gap, objects, same_objects, out / "heads.png")
     print("\n".join(lines))
 
 
-def plot(spd: dict[int, dict], gap: dict[int, dict], objects: list[str], path: Path) -> None:
+def plot(spd: dict[int, dict], gap: dict[int, dict], objects: list[str], with_mean: bool, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    x = np.arange(len(objects) + 1)
+    x = np.arange(len(objects) + with_mean)
     fig, ax = plt.subplots(figsize=(7, 4))
-    for (label, k), scored in zip(HEADS, (spd, gap), strict=True):
-        values = [scored[2]["per_object"][o]["add(-s)"] for o in objects] + [scored[2]["mean"]["add(-s)"]]
+    for k, (label, scored) in enumerate(zip(HEADS, (spd, gap), strict=True)):
+        values = [scored[2]["per_object"][o]["add(-s)"] for o in objects]
+        values += [scored[2]["mean"]["add(-s)"]] if with_mean else []
         ax.bar(x + (k - 0.5) * 0.4, values, width=0.4, label=f"{label}, two stages (3 + 4 epochs)")
     ax.axhline(70.0, color="grey", linestyle="--", linewidth=1, label="the goal: 70% mean")
-    ax.set_xticks(x, [f"obj {o}" for o in objects] + ["mean"])
+    ax.set_xticks(x, [f"obj {o}" for o in objects] + (["mean"] if with_mean else []))
     ax.set_ylabel("ADD(-S) %")
     ax.set_ylim(0, 100)
     ax.set_title("cov2pose benchmark, the same budget for both heads (seed 0, 2-core CPU)", fontsize=10)
