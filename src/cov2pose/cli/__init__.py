@@ -39,6 +39,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "cov2pose.cli.boxes",
         "the 2D boxes of a results CSV's poses as a BOP detections file (a detector for crop --detections)",
     ),
+    "two-stage": (
+        "cov2pose.cli.two_stage",
+        "a whole-image model and a crop model around its estimates per object, on any BOP dataset",
+    ),
     "demo": ("cov2pose.cli.demo", "synthesise data, train, evaluate: the whole pipeline on the CPU"),
     "benchmark": (
         "cov2pose.cli.benchmark",

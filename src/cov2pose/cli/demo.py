@@ -28,18 +28,25 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_pipeline(args: argparse.Namespace, pipeline) -> int:
-    from pathlib import Path
-
-    from cov2pose.engine.inference.evaluation import summarize
     from cov2pose.engine.studies.demo import run_demo
 
     metrics = run_demo(
         args.out, quick=args.quick, overrides=args.overrides, progress=not args.no_progress, pipeline=pipeline
     )
-    out = Path(args.out)
+    print_summary(metrics, args.out, pipeline.command)
+    return 0
+
+
+def print_summary(metrics: dict, out_dir: str, command: str) -> None:
+    """What a finished ``demo`` / ``benchmark`` / ``two-stage`` run scored and wrote where."""
+    from pathlib import Path
+
+    from cov2pose.engine.inference.evaluation import summarize
+
+    out = Path(out_dir)
     timing = ", ".join(f"{k} {v:.0f} s" for k, v in metrics["timing_s"].items())
     print()
-    print(f"{pipeline.command} finished ({timing})")
+    print(f"{command} finished ({timing})")
     if "first_stage" in metrics:
         print(f"  first stage (whole image), ADD(-S): {summarize(metrics['first_stage'])}")
         print("  second stage (crops around the first stage's estimates), the results below:")
@@ -52,4 +59,3 @@ def run_pipeline(args: argparse.Namespace, pipeline) -> int:
     print(f"  metrics:      {out / 'metrics.json'}   results (BOP19): {out / 'results.csv'}")
     print(f"  pictures:     {out / 'vis'}/  (prediction blue, ground truth green; training curves)")
     print(f"  checkpoints:  {out / 'run'}/obj_*/best.safetensors   logs: tensorboard --logdir {out / 'run'}")
-    return 0

@@ -6,15 +6,17 @@ import argparse
 import sys
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+def add_config_arguments(parser: argparse.ArgumentParser, overrides_help: str) -> None:
+    """CONFIG and its KEY=VALUE overrides (``train``, ``two-stage``)."""
     parser.add_argument(
-        "config", help="YAML config file, or the name of a shipped one (lm, lmo, ycbv, demo, ...)"
+        "config", help="YAML config file, or the name of a shipped one (lm, lmo, ycbv, demo, benchmark, ...)"
     )
-    parser.add_argument(
-        "overrides",
-        nargs="*",
-        metavar="KEY=VALUE",
-        help="dotted overrides, e.g. data.root=/data/lmo model.head=mlp trainer.max_epochs=3",
+    parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help=overrides_help)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_config_arguments(
+        parser, "dotted overrides, e.g. data.root=/data/lmo model.head=mlp trainer.max_epochs=3"
     )
     parser.add_argument(
         "--resume",

@@ -246,9 +246,10 @@ class SynthConfig(SynthSettings):
 class SecondStageConfig(Section):
     """A second model per object, trained on object-centred crops and tested on crops around the first
     (whole-image) model's estimates: `cov2pose demo` and `cov2pose benchmark` with ``enabled: true``
-    (configs/benchmark.yaml ships it on; docs/RECIPE.md, section 7b). The first model is the detector: each
-    test box is the projected model at its estimated pose (`cov2pose boxes`); the training crops are around
-    the ground-truth boxes. results.csv and metrics.json then hold the second stage's poses and scores."""
+    (configs/benchmark.yaml ships it on; docs/RECIPE.md, section 7b), and `cov2pose two-stage CONFIG` on any
+    BOP dataset (always on there). The first model is the detector: each test box is the projected model at
+    its estimated pose (`cov2pose boxes`); the training crops are around the ground-truth boxes. results.csv
+    and metrics.json then hold the second stage's poses and scores."""
 
     prefix: ClassVar[str] = "demo.second_stage"
 

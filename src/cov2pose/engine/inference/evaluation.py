@@ -34,7 +34,8 @@ DEGENERATE_KEY = "degenerate_rotations"  # per object: poses whose rotation is t
 MISSED_KEY = "targets_missed"  # per object of a cropped test set: targets its detections did not cover
 # what evaluate writes into --out and replaces there (the write rule of cov2pose._files)
 OWNED = ("results.csv", "metrics.json", "report.md", "vis")
-EVALUATED_FOLDERS = ("train", "demo", "benchmark")  # commands whose folders evaluate also writes into
+# the commands whose folders evaluate also writes into
+EVALUATED_FOLDERS = ("train", "demo", "benchmark", "two-stage")
 METRIC_CHOICES = ("add", "ar")  # evaluate --metrics: ADD(-S) family (always scored), BOP's AR (BOP data)
 
 

@@ -129,32 +129,13 @@ def run_demo(
 
 def _run_pipeline(cfg, out: Path, quick, quick_overrides, overrides, progress, pipeline) -> dict[str, Any]:
     """Render (unless the data is there), train, evaluate into ``out``; write metrics.json and report.md."""
-    from cov2pose.engine.inference.evaluation import evaluate
-
     timing: dict[str, float] = {}
-
     tic = time.perf_counter()
     rendered = synthesise_once(cfg, out / "data", progress)
     timing["synthesise" if rendered else "synthesise (reused)"] = time.perf_counter() - tic
-    results = _train_timed(cfg, timing)
-    tic = time.perf_counter()
-    metrics = evaluate(out / "run", out / "data", out, split=cfg.data.test_split, progress=progress)
-    timing["evaluate"] = time.perf_counter() - tic
-    if cfg.demo.second_stage.enabled:
-        from cov2pose.engine.studies.second_stage import FIRST_RESULTS, run_second_stage, two_stage_metrics
-
-        tic = time.perf_counter()
-        os.replace(out / "results.csv", out / FIRST_RESULTS)
-        stage_overrides = [*quick_overrides, *overrides]
-        second = run_second_stage(cfg, out, pipeline.config, stage_overrides, progress)
-        metrics = two_stage_metrics(cfg, out, metrics, second)
-        timing["second stage"] = time.perf_counter() - tic
-    timing["total"] = sum(v for k, v in timing.items() if k != "train")
-
-    for result in results:
-        curves = result.run_dir / "curves.png"
-        if curves.is_file():
-            shutil.copy(curves, out / "vis" / f"training_curves_obj{result.obj_id:06d}.png")
+    metrics = train_and_evaluate(
+        cfg, out, (pipeline.config, [*quick_overrides, *overrides]), progress, timing
+    )
     metrics["demo"] = {
         "quick": quick,
         "config": f"{pipeline.config}.yaml",
@@ -166,6 +147,40 @@ def _run_pipeline(cfg, out: Path, quick, quick_overrides, overrides, progress, p
     write_text_atomic(
         out / "report.md", _demo_report(cfg, metrics, quick_overrides if quick else None, timing, pipeline)
     )
+    return metrics
+
+
+def train_and_evaluate(
+    cfg: Config,
+    out: Path,
+    stage_config: tuple[str, Sequence[str]],
+    progress: bool,
+    timing: dict[str, float],
+) -> dict[str, Any]:
+    """Train every object (into ``out/run``), evaluate on ``cfg.data.root``'s test split into ``out``; with
+    ``demo.second_stage.enabled`` the second stage follows (``stage_config``: the config name and overrides
+    its training starts from). Returns the metrics; ``timing`` gets each step's seconds and "total"."""
+    from cov2pose.engine.inference.evaluation import evaluate
+    from cov2pose.engine.training.datamodule import check_data_root
+
+    results = _train_timed(cfg, timing)
+    tic = time.perf_counter()
+    data = check_data_root(cfg.data.root)
+    metrics = evaluate(out / "run", data, out, split=cfg.data.test_split, progress=progress)
+    timing["evaluate"] = time.perf_counter() - tic
+    if cfg.demo.second_stage.enabled:
+        from cov2pose.engine.studies.second_stage import FIRST_RESULTS, run_second_stage, two_stage_metrics
+
+        tic = time.perf_counter()
+        os.replace(out / "results.csv", out / FIRST_RESULTS)
+        second = run_second_stage(cfg, out, *stage_config, progress)
+        metrics = two_stage_metrics(cfg, out, metrics, second)
+        timing["second stage"] = time.perf_counter() - tic
+    timing["total"] = sum(v for k, v in timing.items() if k != "train")
+    for result in results:
+        curves = result.run_dir / "curves.png"
+        if curves.is_file():
+            shutil.copy(curves, out / "vis" / f"training_curves_obj{result.obj_id:06d}.png")
     return metrics
 
 

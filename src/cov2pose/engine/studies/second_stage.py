@@ -1,4 +1,4 @@
-"""A second stage for ``cov2pose demo`` / ``cov2pose benchmark``: crop around the first model's estimates.
+"""A second stage for `cov2pose demo`, `benchmark` and `two-stage`: crops around the first model's estimates.
 
 The whole-image model of the first stage is the detector (GDR-Net and CDPN crop around a detector's box and
 zoom in; here no detector is trained apart): each test target's box is the object model projected at the
@@ -15,6 +15,9 @@ crops around the first stage's boxes; its poses are mapped back to the source im
 metrics.json's ``mean`` and ``per_object`` score ``DIR/results.csv`` on the source images
 (:func:`cov2pose.engine.inference.scoring.score_results`: ADD(-S), the errors, AR with MSPD in the source
 pixels; a target without a box is a miss), ``first_stage`` holds the first stage's, ``second_stage`` how.
+
+:func:`run_two_stage` (``cov2pose two-stage CONFIG``) runs both stages on any BOP dataset (``data.root``),
+where ``demo`` and ``benchmark`` run them on the data they render.
 """
 
 from __future__ import annotations
@@ -28,6 +31,64 @@ from typing import Any
 from cov2pose.engine.config import Config
 
 FOLDER, FIRST_RESULTS = "second_stage", "results_first_stage.csv"
+COMMAND = "two-stage"  # run_two_stage's output folders are marked as written by `cov2pose two-stage`
+
+
+def two_stage_config(config: str, out: Path, overrides: Sequence[str], progress: bool) -> Config:
+    """The first stage's config of :func:`run_two_stage`: ``config`` with the second stage on, its
+    ``demo.second_stage.first_stage_overrides`` (the first stage's share of the budget) before
+    ``overrides``, and the training folder ``out/run``."""
+    from cov2pose.engine.config import load_config
+
+    first = load_config(config, overrides).demo.second_stage.first_stage_overrides
+    on = ["demo.second_stage.enabled=true", f"trainer.out_dir={out / 'run'}"]
+    return load_config(config, [*first, *overrides, *on, f"trainer.progress_bar={str(progress).lower()}"])
+
+
+def run_two_stage(
+    config: str, out: str | Path, overrides: Sequence[str] = (), progress: bool = True
+) -> dict[str, Any]:
+    """Both stages on the BOP dataset of ``config`` + ``overrides`` (``data.root``): a whole-image model per
+    object (``out/run``), its test-split poses (``out/FIRST_RESULTS``) as the boxes of a crop model per
+    object (``out/FOLDER``), whose poses in the source images are ``out/results.csv``. Writes metrics.json
+    (see :func:`two_stage_metrics`) and report.md; returns the metrics. A failed run leaves the previous
+    run's outputs in place."""
+    from cov2pose._files import claim_output_dir, keeping_previous
+    from cov2pose.engine.studies.demo import OUTPUTS, train_and_evaluate
+    from cov2pose.engine.training.run import check_inputs
+
+    out = Path(out).resolve()
+    cfg = two_stage_config(config, out, overrides, progress)
+    if cfg.data.kind != "bop":
+        raise ValueError(f"data.kind={cfg.data.kind}: two stages need a BOP dataset (objects with 2D boxes)")
+    check_inputs(cfg)  # the data root and objects, before anything is written
+    claim_output_dir(out, COMMAND)
+    timing: dict[str, float] = {}
+    with keeping_previous(out, OUTPUTS):
+        metrics = train_and_evaluate(cfg, out, (config, overrides), progress, timing)
+        metrics["two_stage"] = {"config": config, "overrides": list(overrides), "data": cfg.data.root}
+        metrics["timing_s"] = {k: round(v, 1) for k, v in timing.items()}
+        _write_two_stage_outputs(cfg, out, metrics)
+    return metrics
+
+
+def _write_two_stage_outputs(cfg: Config, out: Path, metrics: dict[str, Any]) -> None:
+    from cov2pose._files import write_text_atomic
+    from cov2pose.engine.inference.evaluation import render_report
+
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    stage = cfg.demo.second_stage
+    report = render_report(metrics) + second_stage_report(metrics)
+    report += f"\n## `cov2pose {COMMAND}` run\n\n"
+    report += "\n".join(f"- {k}: {v:.1f} s" for k, v in metrics["timing_s"].items()) + "\n"
+    report += (
+        f"\nSettings: `{metrics['two_stage']['config']}` with overrides {metrics['two_stage']['overrides']} "
+        f"on {cfg.data.root} (train splits {', '.join(cfg.data.train_splits)}, test split "
+        f"{cfg.data.test_split}); first stage: backbone {cfg.model.backbone} at {cfg.model.input_size[1]}x"
+        f"{cfg.model.input_size[0]}, head {cfg.model.head}, {cfg.trainer.max_epochs} epochs; second stage: "
+        f"crops of {stage.size} px, overrides {list(stage.overrides)}.\n"
+    )
+    write_text_atomic(out / "report.md", report)
 
 
 def run_second_stage(
@@ -43,17 +104,18 @@ def run_second_stage(
     from cov2pose._files import write_text_atomic
     from cov2pose.data.detections import detections_from_poses
     from cov2pose.data.results import read_results_csv, write_results_csv
+    from cov2pose.engine.training.datamodule import check_data_root
 
-    stage, root = cfg.demo.second_stage, out / FOLDER
+    stage, root, data = cfg.demo.second_stage, out / FOLDER, check_data_root(cfg.data.root)
     root.mkdir(parents=True, exist_ok=True)
     boxes = root / "boxes.json"
     first = read_results_csv(out / FIRST_RESULTS)
-    entries = detections_from_poses(out / "data", cfg.data.test_split, first)
+    entries = detections_from_poses(data, cfg.data.test_split, first)
     write_text_atomic(boxes, json.dumps(entries, indent=1) + "\n")
     per_object, rows, timing = {}, [], {}
     for obj_id in cfg.data.objects:
         tic = time.perf_counter()
-        scores, uncropped = _second_model(cfg, root, obj_id, boxes, (config_name, overrides), progress)
+        scores, uncropped = _second_model(cfg, data, root, obj_id, boxes, (config_name, overrides), progress)
         timing[f"second stage obj {obj_id}"] = round(time.perf_counter() - tic, 1)
         per_object[str(obj_id)] = scores
         rows += [] if uncropped is None else read_results_csv(uncropped)
@@ -74,8 +136,11 @@ def two_stage_metrics(
     images as ``mean`` / ``per_object``, the first stage's scores as ``first_stage``, ``second`` (what
     :func:`run_second_stage` returned) as ``second_stage``."""
     from cov2pose.engine.inference.scoring import score_results
+    from cov2pose.engine.training.datamodule import check_data_root
 
-    final = score_results(out / "results.csv", out / "data", cfg.data.test_split, cfg.data.objects)
+    final = score_results(
+        out / "results.csv", check_data_root(cfg.data.root), cfg.data.test_split, cfg.data.objects
+    )
     scored = ("mean", "per_object", "ar_targets", "vsd_unavailable")
     metrics = {k: v for k, v in first.items() if k not in scored}
     metrics.update({k: final[k] for k in scored if k in final})
@@ -86,6 +151,7 @@ def two_stage_metrics(
 
 def _second_model(
     cfg: Config,
+    data: Path,
     root: Path,
     obj_id: int,
     boxes: Path,
@@ -103,7 +169,7 @@ def _second_model(
     crops, run, ev = folder / "crops", folder / "run", folder / "eval"
     spec = CropSpec(size=stage.size, box_scale=stage.box_scale, jitter=stage.jitter, seed=cfg.seed)
     splits = [*cfg.data.train_splits, cfg.data.test_split]
-    crop_dataset(root.parent / "data", crops, splits, [obj_id], spec, progress, boxes)
+    crop_dataset(data, crops, splits, [obj_id], spec, progress, boxes)
     if not (crops / "test_targets_bop19.json").is_file():  # the first stage boxed none of its targets
         missed = json.loads((crops / CROP_INFO).read_text(encoding="utf-8"))["targets_without_detection"]
         return {"add(-s)": 0.0, "count": 0, MISSED_KEY: len(missed.get(cfg.data.test_split, []))}, None

@@ -1,0 +1,100 @@
+"""`cov2pose two-stage`: both stages on a BOP dataset the command did not render (the tiny dataset)."""
+
+from __future__ import annotations
+
+import json
+
+SMALL_SECOND_STAGE = [
+    "demo.second_stage.size=48",
+    "demo.second_stage.overrides=[trainer.max_epochs=1,trainer.limit_train_batches=2]",
+]
+
+
+def _listing(root) -> dict[str, int]:
+    return {str(p.relative_to(root)): p.stat().st_mtime_ns for p in sorted(root.rglob("*"))}
+
+
+def test_two_stage_runs_on_a_bop_dataset_it_leaves_untouched(tiny_dataset, tiny_train_argv, tmp_path, capsys):
+    """Both stages from the command line on the tiny dataset. Its one-batch first model estimates poses
+    that project outside the images: no test target is boxed, so each is a miss (ADD(-S) 0, not skipped)."""
+    from cov2pose.cli import main
+    from cov2pose.data.bop_io import load_scene
+    from cov2pose.data.results import read_results_csv
+
+    before, out = _listing(tiny_dataset), tmp_path / "two"
+    # the tiny `cov2pose train` line (its trainer.out_dir is replaced by the command's OUT/run)
+    argv = ["two-stage", *tiny_train_argv(tmp_path / "unused")[1:], *SMALL_SECOND_STAGE]
+    assert main([*argv, "--out", str(out), "--no-progress"]) == 0
+    assert _listing(tiny_dataset) == before  # nothing written into the user's dataset
+    assert "cov2pose two-stage finished" in capsys.readouterr().out
+    assert (out / "run" / "obj_000001" / "best.safetensors").is_file() and not (tmp_path / "unused").exists()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["two_stage"]["data"] == str(tiny_dataset)
+    targets = {(0, i.im_id) for i in load_scene(tiny_dataset / "test" / "000000").instances}
+    first = read_results_csv(out / "results_first_stage.csv")
+    assert {(r["scene_id"], r["im_id"]) for r in first} == targets
+    boxed = json.loads((out / "second_stage" / "boxes.json").read_text())
+    missed = metrics["second_stage"]["per_object"]["1"]["targets_missed"]
+    assert missed == len(targets) - len(boxed) and metrics["mean"]["add(-s)"] <= 100.0 * len(boxed) / len(
+        targets
+    )
+    report = (out / "report.md").read_text()
+    assert "## Two stages" in report and f"on {tiny_dataset}" in report
+
+
+def test_the_second_stage_trains_on_the_config_data_root(tiny_dataset, tiny_train_argv, tmp_path):
+    """The second stage on a dataset outside its folder, from a first stage that estimated the true poses:
+    a crop model is trained and its poses come back in the source images' ids."""
+
+    from cov2pose.data.bop_io import load_scene
+    from cov2pose.data.results import read_results_csv, write_results_csv
+    from cov2pose.engine.studies.second_stage import FIRST_RESULTS, run_second_stage, two_stage_config
+
+    out = tmp_path / "two"
+    truth = [{"scene_id": 0, "im_id": i.im_id, "obj_id": i.obj_id, "R": i.R, "t": i.t}
+             for i in load_scene(tiny_dataset / "test" / "000000").instances]  # fmt: skip
+    out.mkdir()
+    write_results_csv(out / FIRST_RESULTS, truth)
+    overrides = [*tiny_train_argv(tmp_path / "unused")[2:], *SMALL_SECOND_STAGE]  # `train demo` left out
+    cfg = two_stage_config("demo", out, overrides, False)
+    second = run_second_stage(cfg, out, "demo", overrides, False)
+    assert second["per_object"]["1"]["count"] == len(truth) and second["boxes"].endswith(
+        f"{len(truth)} estimates"
+    )
+    assert (out / "second_stage" / "obj_000001" / "run" / "obj_000001" / "best.safetensors").is_file()
+    back = read_results_csv(out / "results.csv")
+    assert sorted((r["obj_id"], r["im_id"]) for r in back) == sorted((r["obj_id"], r["im_id"]) for r in truth)
+
+
+def test_the_first_stage_takes_its_share_and_the_command_line_wins(tmp_path):
+    from cov2pose.engine.studies.second_stage import two_stage_config
+
+    cfg = two_stage_config("benchmark", tmp_path, [], False)  # benchmark.yaml: 3 of the first stage's epochs
+    assert cfg.demo.second_stage.enabled and cfg.trainer.max_epochs == 3
+    assert cfg.trainer.out_dir == str(tmp_path / "run")
+    assert two_stage_config("benchmark", tmp_path, ["trainer.max_epochs=2"], False).trainer.max_epochs == 2
+    assert two_stage_config("demo", tmp_path, [], False).demo.second_stage.enabled  # on for any config
+
+
+def test_two_stage_refuses_what_it_cannot_run_before_writing(tiny_dataset, tmp_path, one_line_error):
+    from cov2pose.cli import main
+
+    out = tmp_path / "two"
+    assert main(["two-stage", "demo", "--out", str(out), "data.root=null"]) == 2
+    assert "data.root" in one_line_error("two-stage")
+    assert (
+        main(["two-stage", "demo", "--out", str(out), f"data.root={tiny_dataset}", "data.kind=cambridge"])
+        == 2
+    )
+    assert "BOP dataset" in one_line_error("two-stage")
+    assert (
+        main(["two-stage", "demo", "--out", str(out), f"data.root={tiny_dataset}", "data.objects=[7]"]) == 2
+    )
+    assert "no object 7" in one_line_error("two-stage")
+    assert not out.exists()
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep")
+    assert main(["two-stage", "demo", "--out", str(foreign), f"data.root={tiny_dataset}"]) == 2
+    one_line_error("two-stage")
+    assert [p.name for p in foreign.iterdir()] == ["notes.txt"]
