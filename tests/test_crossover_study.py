@@ -56,3 +56,27 @@ def test_the_crossover_driver_makes_resumable_curves(tmp_path):
     assert (record.parent / "stages.png").stat().st_size > 0
     table = (record.parent / "summary.md").read_text()
     assert "| spd | 4 | 1 |" in table and "| spd | 3 | 1 |" in table
+
+
+def test_a_rerun_is_its_own_series_and_stays_off_the_stages_axis(tmp_path):
+    """Rows of ``crossover.py --rerun LABEL`` (the same head and seed measured again) are neither pooled
+    with the first run's as if they were other seeds nor counted twice on the stages axis."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    from plot_crossover import grouped, plot, stages_axis, summary
+
+    def row(epochs: int, add: float, stages: int = 3, **extra) -> dict:
+        metrics = {"add(-s)": add, "rotation_error_deg_mean": 10.0, "translation_error_mm_mean": 5.0}
+        return {"head": "spd", "seed": 0, "stages": stages, "epochs": epochs, "samples": 100 * epochs,
+                "train_s_this_leg": 1.0, "metrics": metrics, **extra}  # fmt: skip
+
+    rows = [row(1, 10.0), row(2, 20.0), row(1, 30.0, rerun="day 2"), row(2, 40.0, stages=2)]
+    by = grouped([r for r in rows if r["stages"] == 3])
+    assert sorted(by) == ["spd", "spd (rerun day 2)"] and len(by["spd"][1]) == 1
+    table = summary(by)
+    assert "| spd | 1 | 100 | 1 | 10.0 ± 0.0 (10.0)" in table
+    assert "| spd (rerun day 2) | 1 | 100 | 1 | 30.0 ± 0.0 (30.0)" in table
+    assert [(k, r["metrics"]["add(-s)"]) for k, r in stages_axis(rows)] == [(2, 40.0), (3, 20.0)]
+    plot(rows, tmp_path, 3)
+    assert (tmp_path / "curve.png").stat().st_size > 0 and "rerun day 2" in (
+        tmp_path / "summary.md"
+    ).read_text()

@@ -15,6 +15,9 @@ reaches the first milestones before any run goes on (3 seeds at ~40k samples, se
 The trainable-stages axis: the same runs with ``--stages K`` (the last K backbone stages trained; their own
 feature cache, so ``--cache-only --stages K`` first), plotted against K at the first milestones' budget.
 
+``--rerun LABEL`` repeats runs whose rows the record already holds (its runs' folders gone): the new rows
+carry the label and are their own series in the plot and the table, beside the first runs'.
+
 Resumable: a milestone with a row in DIR/curve.jsonl is not run again; an interrupted run continues from
 its last completed epoch. The rows are copied to --record (docs/results/crossover/curve.jsonl) as they come.
 """
@@ -161,10 +164,11 @@ def run(args) -> None:
     for epochs, seed in plan:
         for variant in args.variants:
             rows = read_rows(out / "curve.jsonl")
-            done = {(r["head"], r["seed"], r["stages"], r["epochs"]) for r in rows}
-            if (variant, seed, args.stages, epochs) in done:
+            done = {(r["head"], r["seed"], r["stages"], r["epochs"], r.get("rerun")) for r in rows}
+            if (variant, seed, args.stages, epochs, args.rerun) in done:
                 continue
             row = milestone(out, variant, seed, epochs, args.override, args.stages)
+            row.update({} if args.rerun is None else {"rerun": args.rerun})
             print(json.dumps(row), flush=True)
             for path in (out / "curve.jsonl", args.record):
                 with open(path, "a") as f:
@@ -185,6 +189,13 @@ def main() -> None:
         type=int,
         default=None,
         help="trainable backbone stages (the stages axis; default: the benchmark recipe's, the curves')",
+    )
+    parser.add_argument(
+        "--rerun",
+        metavar="LABEL",
+        default=None,
+        help="these runs repeat runs already in --record (e.g. on a fresh machine): their rows carry LABEL "
+        "(e.g. the date) and are plotted and tabled as their own series",
     )
     parser.add_argument("--plot-only", action="store_true")
     parser.add_argument("--cache-only", action="store_true", help="render and cache the features, then stop")

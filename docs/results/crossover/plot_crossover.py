@@ -22,10 +22,20 @@ def value(row: dict, key: str) -> float:
     return float(row["metrics"][key])
 
 
+def series(row: dict) -> str:
+    """The curve a row belongs to: its head, or its head and rerun label (crossover.py --rerun)."""
+    return row["head"] if row.get("rerun") is None else f"{row['head']} (rerun {row['rerun']})"
+
+
+def label(name: str) -> str:
+    head, _, rerun = name.partition(" (")
+    return LABELS.get(head, head) + (f", seed 0 rerun ({rerun}" if rerun else "")
+
+
 def grouped(rows: list[dict]) -> dict[str, dict[int, list[dict]]]:
     by = defaultdict(lambda: defaultdict(list))
     for row in rows:
-        by[row["head"]][row["epochs"]].append(row)
+        by[series(row)][row["epochs"]].append(row)
     return by
 
 
@@ -52,16 +62,17 @@ def plot_curve(plt, rows: list[dict], folder: Path) -> None:
     from matplotlib.ticker import FuncFormatter
 
     by = grouped(rows)
+    colours = {head: f"C{i}" for i, head in enumerate(sorted({r["head"] for r in rows}))}
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    for ax, (key, label) in zip(axes, METRICS, strict=True):
-        for head, epochs in sorted(by.items()):
+    for ax, (key, title) in zip(axes, METRICS, strict=True):
+        for name, epochs in sorted(by.items()):
             groups = [epochs[e] for e in sorted(epochs)]
             xs = [statistics.mean(r["samples"] for r in group) for group in groups]
             vals = [[value(r, key) for r in group] for group in groups]
-            line = ax.plot(xs, [statistics.mean(v) for v in vals], marker="o", label=LABELS.get(head, head))[
-                0
-            ]
-            colour = line.get_color()
+            colour = colours[groups[0][0]["head"]]
+            style = "--" if "rerun" in name else "-"
+            means = [statistics.mean(v) for v in vals]
+            ax.plot(xs, means, style, marker="o", color=colour, label=label(name))
             ax.fill_between(xs, [min(v) for v in vals], [max(v) for v in vals], color=colour, alpha=0.15)
             for group, v in zip(groups, vals, strict=True):
                 ax.scatter([r["samples"] for r in group], v, s=12, alpha=0.6, color=colour)
@@ -70,7 +81,7 @@ def plot_curve(plt, rows: list[dict], folder: Path) -> None:
         ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:.0f}k"))
         ax.xaxis.set_minor_formatter(FuncFormatter(lambda x, _: ""))
         ax.set_xlabel("training samples seen")
-        ax.set_title(label)
+        ax.set_title(title)
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle(
@@ -84,7 +95,7 @@ def plot_curve(plt, rows: list[dict], folder: Path) -> None:
 def stages_axis(rows: list[dict]) -> list[tuple[int, dict]]:
     """``(stages, row)`` of seed 0 at the largest milestone every measured stage count reached (the
     stages axis compares the counts at one budget)."""
-    seed0 = [r for r in rows if r["seed"] == 0]
+    seed0 = [r for r in rows if r["seed"] == 0 and r.get("rerun") is None]
     reached: dict[int, set[int]] = defaultdict(set)
     for r in seed0:
         reached[r["stages"]].add(r["epochs"])
@@ -140,7 +151,7 @@ def summary(by) -> str:
         "| head | epochs | samples | seeds | test ADD(-S) % (mean ± sd; per seed) | rot. deg | trans. mm |"
     )
     lines = [header, "|---|---:|---:|---:|---|---:|---:|"]
-    for head, epochs in sorted(by.items()):
+    for name, epochs in sorted(by.items()):
         for e in sorted(epochs):
             group = sorted(epochs[e], key=lambda r: r["seed"])
             adds = [value(r, "add(-s)") for r in group]
@@ -150,7 +161,7 @@ def summary(by) -> str:
             trans = statistics.mean(value(r, "translation_error_mm_mean") for r in group)
             samples = int(statistics.mean(r["samples"] for r in group))
             lines.append(
-                f"| {head} | {e} | {samples} | {len(group)} | {statistics.mean(adds):.1f} ± {sd:.1f} "
+                f"| {name} | {e} | {samples} | {len(group)} | {statistics.mean(adds):.1f} ± {sd:.1f} "
                 f"({per_seed}) | {rot:.1f} | {trans:.1f} |"
             )
     return "\n".join(lines) + "\n"
