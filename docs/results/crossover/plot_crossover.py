@@ -28,8 +28,8 @@ def series(row: dict) -> str:
 
 
 def label(name: str) -> str:
-    head, _, rerun = name.partition(" (")
-    return LABELS.get(head, head) + (f", seed 0 rerun ({rerun}" if rerun else "")
+    head, _, rerun = name.partition(" (rerun ")
+    return LABELS.get(head, head) + (f"; second run of seed 0, {rerun.rstrip(')')}" if rerun else "")
 
 
 def grouped(rows: list[dict]) -> dict[str, dict[int, list[dict]]]:
@@ -63,7 +63,7 @@ def plot_curve(plt, rows: list[dict], folder: Path) -> None:
 
     by = grouped(rows)
     colours = {head: f"C{i}" for i, head in enumerate(sorted({r["head"] for r in rows}))}
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.0))
     for ax, (key, title) in zip(axes, METRICS, strict=True):
         for name, epochs in sorted(by.items()):
             groups = [epochs[e] for e in sorted(epochs)]
@@ -83,11 +83,11 @@ def plot_curve(plt, rows: list[dict], folder: Path) -> None:
         ax.set_xlabel("training samples seen")
         ax.set_title(title)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=8)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=8)
     fig.suptitle(
         "Benchmark duck (LM-O-like views), Lite0 last 3 stages trained, plateau LR; band: min-max over seeds"
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.14, 1, 1))
     fig.savefig(folder / "curve.png", dpi=110)
     plt.close(fig)
 
