@@ -71,7 +71,7 @@ def test_a_rerun_is_its_own_series_and_stays_off_the_stages_axis(tmp_path):
 
     rows = [row(1, 10.0), row(2, 20.0), row(1, 30.0, rerun="day 2"), row(2, 40.0, stages=2)]
     by = grouped([r for r in rows if r["stages"] == 3])
-    assert sorted(by) == ["spd", "spd (rerun day 2)"] and len(by["spd"][1]) == 1
+    assert sorted(by) == [("spd", ""), ("spd", "day 2")] and len(by["spd", ""][1]) == 1
     table = summary(by)
     assert "| spd | 1 | 100 | 1 | 10.0 ± 0.0 (10.0)" in table
     assert "| spd (rerun day 2) | 1 | 100 | 1 | 30.0 ± 0.0 (30.0)" in table

@@ -15,8 +15,8 @@ def _listing(root) -> dict[str, int]:
 
 
 def test_two_stage_runs_on_a_bop_dataset_it_leaves_untouched(tiny_dataset, tiny_train_argv, tmp_path, capsys):
-    """Both stages from the command line on the tiny dataset. Its one-batch first model estimates poses
-    that project outside the images: no test target is boxed, so each is a miss (ADD(-S) 0, not skipped)."""
+    """Both stages from the command line on the tiny dataset. Its one-batch first model's poses mostly
+    project outside the images (none boxed when written): a target without a box is a miss, not skipped."""
     from cov2pose.cli import main
     from cov2pose.data.bop_io import load_scene
     from cov2pose.data.results import read_results_csv
@@ -45,7 +45,6 @@ def test_two_stage_runs_on_a_bop_dataset_it_leaves_untouched(tiny_dataset, tiny_
 def test_the_second_stage_trains_on_the_config_data_root(tiny_dataset, tiny_train_argv, tmp_path):
     """The second stage on a dataset outside its folder, from a first stage that estimated the true poses:
     a crop model is trained and its poses come back in the source images' ids."""
-
     from cov2pose.data.bop_io import load_scene
     from cov2pose.data.results import read_results_csv, write_results_csv
     from cov2pose.engine.studies.second_stage import FIRST_RESULTS, run_second_stage, two_stage_config

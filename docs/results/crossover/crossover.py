@@ -168,7 +168,8 @@ def run(args) -> None:
             if (variant, seed, args.stages, epochs, args.rerun) in done:
                 continue
             row = milestone(out, variant, seed, epochs, args.override, args.stages)
-            row.update({} if args.rerun is None else {"rerun": args.rerun})
+            if args.rerun is not None:
+                row["rerun"] = args.rerun
             print(json.dumps(row), flush=True)
             for path in (out / "curve.jsonl", args.record):
                 with open(path, "a") as f:

@@ -22,17 +22,25 @@ def value(row: dict, key: str) -> float:
     return float(row["metrics"][key])
 
 
-def series(row: dict) -> str:
-    """The curve a row belongs to: its head, or its head and rerun label (crossover.py --rerun)."""
-    return row["head"] if row.get("rerun") is None else f"{row['head']} (rerun {row['rerun']})"
+Series = tuple[str, str]  # (head, rerun label or ""): one curve of the plot, one block of the table
 
 
-def label(name: str) -> str:
-    head, _, rerun = name.partition(" (rerun ")
-    return LABELS.get(head, head) + (f"; second run of seed 0, {rerun.rstrip(')')}" if rerun else "")
+def series(row: dict) -> Series:
+    """The curve a row belongs to: its head and its rerun label (crossover.py --rerun; "" for a first run)."""
+    return row["head"], row.get("rerun") or ""
 
 
-def grouped(rows: list[dict]) -> dict[str, dict[int, list[dict]]]:
+def name(key: Series) -> str:
+    head, rerun = key
+    return f"{head} (rerun {rerun})" if rerun else head
+
+
+def label(key: Series) -> str:
+    head, rerun = key
+    return LABELS.get(head, head) + (f"; second run of seed 0, {rerun}" if rerun else "")
+
+
+def grouped(rows: list[dict]) -> dict[Series, dict[int, list[dict]]]:
     by = defaultdict(lambda: defaultdict(list))
     for row in rows:
         by[series(row)][row["epochs"]].append(row)
@@ -65,14 +73,13 @@ def plot_curve(plt, rows: list[dict], folder: Path) -> None:
     colours = {head: f"C{i}" for i, head in enumerate(sorted({r["head"] for r in rows}))}
     fig, axes = plt.subplots(1, 3, figsize=(15, 5.0))
     for ax, (key, title) in zip(axes, METRICS, strict=True):
-        for name, epochs in sorted(by.items()):
+        for (head, rerun), epochs in sorted(by.items()):
             groups = [epochs[e] for e in sorted(epochs)]
             xs = [statistics.mean(r["samples"] for r in group) for group in groups]
             vals = [[value(r, key) for r in group] for group in groups]
-            colour = colours[groups[0][0]["head"]]
-            style = "--" if "rerun" in name else "-"
+            colour, style = colours[head], "--" if rerun else "-"
             means = [statistics.mean(v) for v in vals]
-            ax.plot(xs, means, style, marker="o", color=colour, label=label(name))
+            ax.plot(xs, means, style, marker="o", color=colour, label=label((head, rerun)))
             ax.fill_between(xs, [min(v) for v in vals], [max(v) for v in vals], color=colour, alpha=0.15)
             for group, v in zip(groups, vals, strict=True):
                 ax.scatter([r["samples"] for r in group], v, s=12, alpha=0.6, color=colour)
@@ -151,7 +158,7 @@ def summary(by) -> str:
         "| head | epochs | samples | seeds | test ADD(-S) % (mean ± sd; per seed) | rot. deg | trans. mm |"
     )
     lines = [header, "|---|---:|---:|---:|---|---:|---:|"]
-    for name, epochs in sorted(by.items()):
+    for key, epochs in sorted(by.items()):
         for e in sorted(epochs):
             group = sorted(epochs[e], key=lambda r: r["seed"])
             adds = [value(r, "add(-s)") for r in group]
@@ -161,7 +168,7 @@ def summary(by) -> str:
             trans = statistics.mean(value(r, "translation_error_mm_mean") for r in group)
             samples = int(statistics.mean(r["samples"] for r in group))
             lines.append(
-                f"| {name} | {e} | {samples} | {len(group)} | {statistics.mean(adds):.1f} ± {sd:.1f} "
+                f"| {name(key)} | {e} | {samples} | {len(group)} | {statistics.mean(adds):.1f} ± {sd:.1f} "
                 f"({per_seed}) | {rot:.1f} | {trans:.1f} |"
             )
     return "\n".join(lines) + "\n"

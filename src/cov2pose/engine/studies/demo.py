@@ -94,14 +94,13 @@ def demo_config(
 ) -> Config:
     """The pipeline's config with ``quick_overrides``, ``overrides``, and the folders under ``out``; with
     the second stage on, ``demo.second_stage.first_stage_overrides`` come first (the first stage's share)."""
-    from cov2pose.engine.config import load_config
+    from cov2pose.engine.studies.second_stage import first_stage_config
 
-    stage = load_config(pipeline.config, [*quick_overrides, *overrides]).demo.second_stage
-    first = list(stage.first_stage_overrides) if stage.enabled else []
     folders = [f"data.root={out / 'data'}", f"trainer.out_dir={out / 'run'}"]
-    return load_config(
+    return first_stage_config(
         pipeline.config,
-        [*first, *quick_overrides, *overrides, *folders, f"trainer.progress_bar={str(progress).lower()}"],
+        [*quick_overrides, *overrides],
+        [*folders, f"trainer.progress_bar={str(progress).lower()}"],
     )
 
 

@@ -34,15 +34,24 @@ FOLDER, FIRST_RESULTS = "second_stage", "results_first_stage.csv"
 COMMAND = "two-stage"  # run_two_stage's output folders are marked as written by `cov2pose two-stage`
 
 
-def two_stage_config(config: str, out: Path, overrides: Sequence[str], progress: bool) -> Config:
-    """The first stage's config of :func:`run_two_stage`: ``config`` with the second stage on, its
-    ``demo.second_stage.first_stage_overrides`` (the first stage's share of the budget) before
-    ``overrides``, and the training folder ``out/run``."""
+def first_stage_config(config: str, overrides: Sequence[str], after: Sequence[str]) -> Config:
+    """``config`` with ``overrides``, then ``after`` (folders, progress); with the second stage on,
+    ``demo.second_stage.first_stage_overrides`` (the first stage's share of the budget) come first, so
+    that the command line's overrides win over them."""
     from cov2pose.engine.config import load_config
 
-    first = load_config(config, overrides).demo.second_stage.first_stage_overrides
-    on = ["demo.second_stage.enabled=true", f"trainer.out_dir={out / 'run'}"]
-    return load_config(config, [*first, *overrides, *on, f"trainer.progress_bar={str(progress).lower()}"])
+    stage = load_config(config, overrides).demo.second_stage
+    first = list(stage.first_stage_overrides) if stage.enabled else []
+    return load_config(config, [*first, *overrides, *after])
+
+
+def two_stage_config(config: str, out: Path, overrides: Sequence[str], progress: bool) -> Config:
+    """The first stage's config of :func:`run_two_stage`: ``config`` + ``overrides`` with the second stage
+    on (:func:`first_stage_config`) and the training folder ``out/run``."""
+    on = [*overrides, "demo.second_stage.enabled=true"]
+    return first_stage_config(
+        config, on, [f"trainer.out_dir={out / 'run'}", f"trainer.progress_bar={str(progress).lower()}"]
+    )
 
 
 def run_two_stage(
