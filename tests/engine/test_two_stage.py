@@ -97,3 +97,67 @@ def test_two_stage_refuses_what_it_cannot_run_before_writing(tiny_dataset, tmp_p
     assert main(["two-stage", "demo", "--out", str(foreign), f"data.root={tiny_dataset}"]) == 2
     one_line_error("two-stage")
     assert [p.name for p in foreign.iterdir()] == ["notes.txt"]
+
+
+def _models(root) -> dict[str, int]:
+    """The weights and training states under ``root`` (not its logs, which a resumed run adds to)."""
+    return {k: v for k, v in _listing(root).items() if k.endswith((".safetensors", ".ckpt", "best.json"))}
+
+
+def _trained_epochs(run_dir) -> int:
+    """The epochs the run's last checkpoint has finished (a Lightning checkpoint: weights_only loads it)."""
+    import torch
+
+    state = torch.load(run_dir / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)
+    return int(state["epoch"]) + 1
+
+
+def test_resume_keeps_what_finished_and_trains_on_what_has_epochs_left(
+    tiny_dataset, tiny_train_argv, tmp_path
+):
+    """``--resume`` on a finished run trains nothing again (the models' files untouched, the same poses);
+    with one more epoch in the config the first model trains that epoch on from its checkpoint; a run
+    without ``--resume`` in the same folder starts again."""
+    from cov2pose.cli import main
+
+    out = tmp_path / "two"
+    argv = ["two-stage", *tiny_train_argv(tmp_path / "unused")[1:], *SMALL_SECOND_STAGE]
+    argv += ["--out", str(out), "--no-progress"]
+    first_run = out / "run" / "obj_000001"
+    assert main(argv) == 0
+    models, poses = _models(first_run), (out / "results.csv").read_text()
+    crops = _listing(out / "second_stage" / "obj_000001" / "crops")
+    assert main([*argv, "--resume"]) == 0
+    assert _models(first_run) == models and (out / "results.csv").read_text() == poses
+    assert _listing(out / "second_stage" / "obj_000001" / "crops") == crops  # the same boxes: kept
+    assert json.loads((out / "metrics.json").read_text())["two_stage"]["resumed"] is True
+    assert "(resumed: `--resume`)" in (out / "report.md").read_text()
+    assert _trained_epochs(first_run) == 1
+    assert main([*argv, "--resume", "trainer.max_epochs=2"]) == 0
+    assert _trained_epochs(first_run) == 2
+    assert main(argv) == 0  # a new run: the previous one moved aside, one epoch from the start
+    assert _trained_epochs(first_run) == 1
+
+
+def test_resumed_second_stage_crops_again_only_around_changed_boxes(tiny_dataset, tiny_train_argv, tmp_path):
+    """The second stage with ``trainer.resume=auto`` from the true poses: run again on the same poses,
+    its crops and model are kept; with a target's estimate gone its crops are made again around the new
+    boxes (one test crop fewer) and the model is kept."""
+    from cov2pose.data.bop_io import load_scene
+    from cov2pose.data.results import write_results_csv
+    from cov2pose.engine.studies.second_stage import FIRST_RESULTS, run_second_stage, two_stage_config
+
+    out, folder = tmp_path / "two", tmp_path / "two" / "second_stage" / "obj_000001"
+    truth = [{"scene_id": 0, "im_id": i.im_id, "obj_id": i.obj_id, "R": i.R, "t": i.t}
+             for i in load_scene(tiny_dataset / "test" / "000000").instances]  # fmt: skip
+    out.mkdir()
+    write_results_csv(out / FIRST_RESULTS, truth)
+    overrides = [*tiny_train_argv(tmp_path / "unused")[2:], *SMALL_SECOND_STAGE, "trainer.resume=auto"]
+    cfg = two_stage_config("demo", out, overrides, False)
+    assert run_second_stage(cfg, out, "demo", overrides, False)["per_object"]["1"]["count"] == len(truth)
+    crops, model = _listing(folder / "crops"), _models(folder / "run")
+    assert run_second_stage(cfg, out, "demo", overrides, False)["per_object"]["1"]["count"] == len(truth)
+    assert _listing(folder / "crops") == crops and _models(folder / "run") == model
+    write_results_csv(out / FIRST_RESULTS, truth[1:])
+    assert run_second_stage(cfg, out, "demo", overrides, False)["per_object"]["1"]["count"] == len(truth) - 1
+    assert _listing(folder / "crops") != crops and _models(folder / "run") == model

@@ -1,5 +1,5 @@
-"""``cov2pose two-stage CONFIG [key=value ...] --out DIR``: a whole-image model and a crop model per object on
-any BOP dataset (see :func:`cov2pose.engine.studies.second_stage.run_two_stage`)."""
+"""``cov2pose two-stage CONFIG [key=value ...] --out DIR [--resume]``: a whole-image model and a crop model
+per object on any BOP dataset (see :func:`cov2pose.engine.studies.second_stage.run_two_stage`)."""
 
 from __future__ import annotations
 
@@ -17,6 +17,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", required=True, help="output directory (a new or empty folder, or an earlier run's)"
     )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out: each model trains on from its last whole epoch (a finished one is "
+        "kept), the crops are kept where the first stage's boxes are unchanged",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -24,6 +30,8 @@ def run(args: argparse.Namespace) -> int:
     from cov2pose.cli.demo import print_summary
     from cov2pose.engine.studies.second_stage import COMMAND, run_two_stage
 
-    metrics = run_two_stage(args.config, args.out, args.overrides, progress=not args.no_progress)
+    metrics = run_two_stage(
+        args.config, args.out, args.overrides, progress=not args.no_progress, resume=args.resume
+    )
     print_summary(metrics, args.out, f"cov2pose {COMMAND}")
     return 0

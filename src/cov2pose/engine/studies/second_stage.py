@@ -23,8 +23,10 @@ where ``demo`` and ``benchmark`` run them on the data they render.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from collections.abc import Sequence
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -55,27 +57,42 @@ def two_stage_config(config: str, out: Path, overrides: Sequence[str], progress:
 
 
 def run_two_stage(
-    config: str, out: str | Path, overrides: Sequence[str] = (), progress: bool = True
+    config: str,
+    out: str | Path,
+    overrides: Sequence[str] = (),
+    progress: bool = True,
+    resume: bool = False,
 ) -> dict[str, Any]:
     """Both stages on the BOP dataset of ``config`` + ``overrides`` (``data.root``): a whole-image model per
     object (``out/run``), its test-split poses (``out/FIRST_RESULTS``) as the boxes of a crop model per
     object (``out/FOLDER``), whose poses in the source images are ``out/results.csv``. Writes metrics.json
-    (see :func:`two_stage_metrics`) and report.md; returns the metrics. A failed run leaves the previous
-    run's outputs in place."""
+    (see :func:`two_stage_metrics`) and report.md; returns the metrics.
+
+    A new run (``resume`` False) leaves the previous run's outputs in place when it fails. ``resume``
+    continues the run in ``out`` instead: every model trains on from its last whole epoch
+    (``trainer.resume=auto``; a finished one is kept as it is, one with fewer epochs than the config's
+    trains the rest), the evaluations run again, and the crops are made again only where the first
+    stage's boxes changed (:func:`run_second_stage`)."""
     from cov2pose._files import claim_output_dir, keeping_previous
     from cov2pose.engine.studies.demo import OUTPUTS, train_and_evaluate
     from cov2pose.engine.training.run import check_inputs
 
     out = Path(out).resolve()
-    cfg = two_stage_config(config, out, overrides, progress)
+    stage_overrides = [*overrides, "trainer.resume=auto"] if resume else list(overrides)
+    cfg = two_stage_config(config, out, stage_overrides, progress)
     if cfg.data.kind != "bop":
         raise ValueError(f"data.kind={cfg.data.kind}: two stages need a BOP dataset (objects with 2D boxes)")
     check_inputs(cfg)  # the data root and objects, before anything is written
     claim_output_dir(out, COMMAND)
     timing: dict[str, float] = {}
-    with keeping_previous(out, OUTPUTS):
-        metrics = train_and_evaluate(cfg, out, (config, overrides), progress, timing)
-        metrics["two_stage"] = {"config": config, "overrides": list(overrides), "data": cfg.data.root}
+    with nullcontext() if resume else keeping_previous(out, OUTPUTS):
+        metrics = train_and_evaluate(cfg, out, (config, stage_overrides), progress, timing)
+        metrics["two_stage"] = {
+            "config": config,
+            "overrides": list(overrides),
+            "data": cfg.data.root,
+            "resumed": resume,
+        }
         metrics["timing_s"] = {k: round(v, 1) for k, v in timing.items()}
         _write_two_stage_outputs(cfg, out, metrics)
     return metrics
@@ -88,7 +105,8 @@ def _write_two_stage_outputs(cfg: Config, out: Path, metrics: dict[str, Any]) ->
     write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     stage = cfg.demo.second_stage
     report = render_report(metrics) + second_stage_report(metrics)
-    report += f"\n## `cov2pose {COMMAND}` run\n\n"
+    resumed = " (resumed: `--resume`)" if metrics["two_stage"].get("resumed") else ""
+    report += f"\n## `cov2pose {COMMAND}` run{resumed}\n\n"
     report += "\n".join(f"- {k}: {v:.1f} s" for k, v in metrics["timing_s"].items()) + "\n"
     report += (
         f"\nSettings: `{metrics['two_stage']['config']}` with overrides {metrics['two_stage']['overrides']} "
@@ -108,6 +126,8 @@ def run_second_stage(
 
     ``config_name`` and ``overrides``: the first stage's config and its overrides, which the second model's
     training starts from (then ``demo.second_stage.overrides``, then its data, input size and folders).
+    With ``trainer.resume=auto`` (``cov2pose two-stage --resume``) an object's crops of an earlier run are
+    kept if the boxes are the same as theirs, and its model trains on from its last epoch.
     Returns ``{"per_object" (scores on the crops), "boxes", "crop", "timing_s"}``: metrics.json's
     ``"second_stage"``."""
     from cov2pose._files import write_text_atomic
@@ -120,10 +140,14 @@ def run_second_stage(
     boxes = root / "boxes.json"
     first = read_results_csv(out / FIRST_RESULTS)
     entries = detections_from_poses(data, cfg.data.test_split, first)
-    write_text_atomic(boxes, json.dumps(entries, indent=1) + "\n")
+    text = json.dumps(entries, indent=1) + "\n"
+    crops_current = cfg.trainer.resume == "auto" and boxes.is_file() and boxes.read_text("utf-8") == text
+    write_text_atomic(boxes, text)
     per_object, rows, timing = {}, [], {}
     for obj_id in cfg.data.objects:
         tic = time.perf_counter()
+        if not crops_current:  # crops of an earlier run around other boxes (this command wrote them)
+            shutil.rmtree(root / f"obj_{obj_id:06d}" / "crops", ignore_errors=True)
         scores, uncropped = _second_model(cfg, data, root, obj_id, boxes, (config_name, overrides), progress)
         timing[f"second stage obj {obj_id}"] = round(time.perf_counter() - tic, 1)
         per_object[str(obj_id)] = scores
@@ -178,7 +202,8 @@ def _second_model(
     crops, run, ev = folder / "crops", folder / "run", folder / "eval"
     spec = CropSpec(size=stage.size, box_scale=stage.box_scale, jitter=stage.jitter, seed=cfg.seed)
     splits = [*cfg.data.train_splits, cfg.data.test_split]
-    crop_dataset(data, crops, splits, [obj_id], spec, progress, boxes)
+    if not (crops / CROP_INFO).is_file():  # crop_dataset writes its folder whole: one with its info is done
+        crop_dataset(data, crops, splits, [obj_id], spec, progress, boxes)
     if not (crops / "test_targets_bop19.json").is_file():  # the first stage boxed none of its targets
         missed = json.loads((crops / CROP_INFO).read_text(encoding="utf-8"))["targets_without_detection"]
         return {"add(-s)": 0.0, "count": 0, MISSED_KEY: len(missed.get(cfg.data.test_split, []))}, None
