@@ -113,11 +113,11 @@ def _trained_epochs(run_dir) -> int:
 
 
 def test_resume_keeps_what_finished_and_trains_on_what_has_epochs_left(
-    tiny_dataset, tiny_train_argv, tmp_path
+    tiny_dataset, tiny_train_argv, tmp_path, capsys, one_line_error
 ):
     """``--resume`` on a finished run trains nothing again (the models' files untouched, the same poses);
     with one more epoch in the config the first model trains that epoch on from its checkpoint; a run
-    without ``--resume`` in the same folder starts again."""
+    without ``--resume`` refuses the folder."""
     from cov2pose.cli import main
 
     out = tmp_path / "two"
@@ -135,8 +135,9 @@ def test_resume_keeps_what_finished_and_trains_on_what_has_epochs_left(
     assert _trained_epochs(first_run) == 1
     assert main([*argv, "--resume", "trainer.max_epochs=2"]) == 0
     assert _trained_epochs(first_run) == 2
-    assert main(argv) == 0  # a new run: the previous one moved aside, one epoch from the start
-    assert _trained_epochs(first_run) == 1
+    models, _ = _models(out), capsys.readouterr()
+    assert main(argv) == 2  # a new run refuses the folder of a run: nothing overwritten
+    assert "pass --resume" in one_line_error("two-stage") and _models(out) == models
 
 
 def test_resumed_second_stage_crops_again_only_around_changed_boxes(tiny_dataset, tiny_train_argv, tmp_path):
@@ -161,3 +162,37 @@ def test_resumed_second_stage_crops_again_only_around_changed_boxes(tiny_dataset
     write_results_csv(out / FIRST_RESULTS, truth[1:])
     assert run_second_stage(cfg, out, "demo", overrides, False)["per_object"]["1"]["count"] == len(truth) - 1
     assert _listing(folder / "crops") != crops and _models(folder / "run") == model
+
+
+def test_an_interrupted_run_keeps_its_epochs_for_resume(
+    tiny_dataset, tiny_train_argv, tmp_path, monkeypatch, capsys
+):
+    """Ctrl-C in the first model's second epoch: the command fails naming ``--resume``, the end of epoch 1
+    stays in place, and ``--resume`` trains epoch 2 from it to the end of both stages."""
+    import lightning.pytorch as pl
+
+    import cov2pose.engine.training.run as training
+    from cov2pose.cli import main
+
+    class CtrlC(pl.Callback):
+        def on_train_batch_end(self, trainer, *args):
+            if trainer.global_step == 3:  # two steps an epoch: inside the second
+                raise KeyboardInterrupt
+
+    untouched = training.train
+    monkeypatch.setattr(training, "train", lambda cfg, callbacks=None: untouched(cfg, callbacks=[CtrlC()]))
+    out, first_run = tmp_path / "two", tmp_path / "two" / "run" / "obj_000001"
+    argv = [
+        "two-stage",
+        *tiny_train_argv(tmp_path / "unused", "trainer.max_epochs=2")[1:],
+        *SMALL_SECOND_STAGE,
+    ]
+    argv += ["--out", str(out), "--no-progress"]
+    assert main(argv) == 2
+    message = capsys.readouterr().err.strip().splitlines()[-1]  # after the first epoch's line
+    assert message.startswith("cov2pose two-stage: ") and "interrupted in epoch 2/2" in message
+    assert message.endswith("--resume` continues the whole run)")
+    assert _trained_epochs(first_run) == 1 and not (out / "metrics.json").exists()
+    monkeypatch.setattr(training, "train", untouched)
+    assert main([*argv, "--resume"]) == 0
+    assert _trained_epochs(first_run) == 2 and (out / "metrics.json").is_file()

@@ -15,7 +15,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "demo.second_stage.overrides=[trainer.max_epochs=4] (the crop model's own)",
     )
     parser.add_argument(
-        "--out", required=True, help="output directory (a new or empty folder, or an earlier run's)"
+        "--out",
+        required=True,
+        help="output directory (a new or empty folder; an earlier run's with --resume)",
     )
     parser.add_argument(
         "--resume",

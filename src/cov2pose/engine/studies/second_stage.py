@@ -26,7 +26,6 @@ import json
 import shutil
 import time
 from collections.abc import Sequence
-from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -68,14 +67,15 @@ def run_two_stage(
     object (``out/FOLDER``), whose poses in the source images are ``out/results.csv``. Writes metrics.json
     (see :func:`two_stage_metrics`) and report.md; returns the metrics.
 
-    A new run (``resume`` False) leaves the previous run's outputs in place when it fails. ``resume``
-    continues the run in ``out`` instead: every model trains on from its last whole epoch
+    The run writes in place, as ``cov2pose train`` does, so that an interrupted run (Ctrl-C, SIGTERM, a
+    killed session) keeps what it finished: a new run refuses a folder that holds a run's outputs;
+    ``resume`` continues that run instead: every model trains on from its last whole epoch
     (``trainer.resume=auto``; a finished one is kept as it is, one with fewer epochs than the config's
     trains the rest), the evaluations run again, and the crops are made again only where the first
     stage's boxes changed (:func:`run_second_stage`)."""
-    from cov2pose._files import claim_output_dir, keeping_previous
+    from cov2pose._files import claim_output_dir
     from cov2pose.engine.studies.demo import OUTPUTS, train_and_evaluate
-    from cov2pose.engine.training.run import check_inputs
+    from cov2pose.engine.training.run import TrainingFailed, check_inputs
 
     out = Path(out).resolve()
     stage_overrides = [*overrides, "trainer.resume=auto"] if resume else list(overrides)
@@ -83,18 +83,22 @@ def run_two_stage(
     if cfg.data.kind != "bop":
         raise ValueError(f"data.kind={cfg.data.kind}: two stages need a BOP dataset (objects with 2D boxes)")
     check_inputs(cfg)  # the data root and objects, before anything is written
-    claim_output_dir(out, COMMAND)
+    claim_output_dir(out, COMMAND)  # refuses a folder another command wrote
+    held = [name for name in OUTPUTS if (out / name).exists()]
+    if held and not resume:
+        raise FileExistsError(
+            f"--out {out} holds a two-stage run ({', '.join(held)}); pass --resume to continue it, or choose "
+            "another --out (nothing was overwritten)"
+        )
     timing: dict[str, float] = {}
-    with nullcontext() if resume else keeping_previous(out, OUTPUTS):
+    try:
         metrics = train_and_evaluate(cfg, out, (config, stage_overrides), progress, timing)
-        metrics["two_stage"] = {
-            "config": config,
-            "overrides": list(overrides),
-            "data": cfg.data.root,
-            "resumed": resume,
-        }
-        metrics["timing_s"] = {k: round(v, 1) for k, v in timing.items()}
-        _write_two_stage_outputs(cfg, out, metrics)
+    except TrainingFailed as exc:
+        raise TrainingFailed(f"{exc} (`cov2pose {COMMAND} ... --resume` continues the whole run)") from exc
+    metrics["two_stage"] = {"config": config, "overrides": list(overrides), "data": cfg.data.root}
+    metrics["two_stage"]["resumed"] = resume
+    metrics["timing_s"] = {k: round(v, 1) for k, v in timing.items()}
+    _write_two_stage_outputs(cfg, out, metrics)
     return metrics
 
 
