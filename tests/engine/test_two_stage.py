@@ -140,10 +140,12 @@ def test_resume_keeps_what_finished_and_trains_on_what_has_epochs_left(
     assert "pass --resume" in one_line_error("two-stage") and _models(out) == models
 
 
-def test_resumed_second_stage_crops_again_only_around_changed_boxes(tiny_dataset, tiny_train_argv, tmp_path):
+def test_resumed_second_stage_crops_again_only_for_other_boxes_or_settings(
+    tiny_dataset, tiny_train_argv, tmp_path
+):
     """The second stage with ``trainer.resume=auto`` from the true poses: run again on the same poses,
     its crops and model are kept; with a target's estimate gone its crops are made again around the new
-    boxes (one test crop fewer) and the model is kept."""
+    boxes (one test crop fewer), and again with another jitter; the finished model is kept."""
     from cov2pose.data.bop_io import load_scene
     from cov2pose.data.results import write_results_csv
     from cov2pose.engine.studies.second_stage import FIRST_RESULTS, run_second_stage, two_stage_config
@@ -162,6 +164,10 @@ def test_resumed_second_stage_crops_again_only_around_changed_boxes(tiny_dataset
     write_results_csv(out / FIRST_RESULTS, truth[1:])
     assert run_second_stage(cfg, out, "demo", overrides, False)["per_object"]["1"]["count"] == len(truth) - 1
     assert _listing(folder / "crops") != crops and _models(folder / "run") == model
+    jittered = [*overrides, "demo.second_stage.jitter=0.05"]
+    crops, cfg = _listing(folder / "crops"), two_stage_config("demo", out, jittered, False)
+    assert run_second_stage(cfg, out, "demo", jittered, False)["per_object"]["1"]["count"] == len(truth) - 1
+    assert _listing(folder / "crops") != crops and _models(folder / "run") == model  # other crop settings
 
 
 def test_an_interrupted_run_keeps_its_epochs_for_resume(

@@ -206,7 +206,8 @@ def _second_model(
     crops, run, ev = folder / "crops", folder / "run", folder / "eval"
     spec = CropSpec(size=stage.size, box_scale=stage.box_scale, jitter=stage.jitter, seed=cfg.seed)
     splits = [*cfg.data.train_splits, cfg.data.test_split]
-    if not (crops / CROP_INFO).is_file():  # crop_dataset writes its folder whole: one with its info is done
+    if not _crops_made_with(crops, spec, splits, boxes):  # else an earlier run's, kept by --resume
+        shutil.rmtree(crops, ignore_errors=True)  # crops this command made with other settings
         crop_dataset(data, crops, splits, [obj_id], spec, progress, boxes)
     if not (crops / "test_targets_bop19.json").is_file():  # the first stage boxed none of its targets
         missed = json.loads((crops / CROP_INFO).read_text(encoding="utf-8"))["targets_without_detection"]
@@ -232,6 +233,19 @@ def _second_model(
     uncropped = ev / "results_uncropped.csv"
     uncrop_results(ev / "results.csv", crops, uncropped, split=cfg.data.test_split)
     return metrics["per_object"][str(obj_id)], uncropped
+
+
+def _crops_made_with(crops: Path, spec, splits: Sequence[str], boxes: Path) -> bool:
+    """Whether ``crops`` is a whole crop_dataset output (written in one rename) of ``splits`` with ``spec``'s
+    size, box scale and box sources (the jitter and its seed among them), around ``boxes``."""
+    from cov2pose.data.object_crop import CROP_INFO, box_source
+
+    try:
+        info = json.loads((crops / CROP_INFO).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    made = (info.get("splits"), info.get("size"), info.get("box_scale"), info.get("box"))
+    return made == (list(splits), spec.size, spec.box_scale, {s: box_source(s, spec, boxes) for s in splits})
 
 
 _COLUMNS = (("add(-s)", 1), ("rotation_error_deg_mean", 2), ("translation_error_mm_mean", 2), ("ar", 1))
