@@ -219,8 +219,8 @@ def crop_dataset(
     ``detections``: a BOP detections JSON whose boxes the test splits (``test*``) are cropped around
     instead of the ground truth's; a target instance without a detection gets no image (a miss).
     Returns ``out``; ``out/crop_info.json`` records the spec, the focal length used, the source, where each
-    split's boxes came from and the targets missed, and each scene's ``crop_scene_info.json`` the source
-    image, annotation, box and ``R_v`` of every cropped image.
+    split's boxes came from (and the detections file's SHA-256), the targets missed, and each scene's
+    ``crop_scene_info.json`` the source image, annotation, box and ``R_v`` of every cropped image.
     """
     import tempfile
 
@@ -253,6 +253,7 @@ def crop_dataset(
             "box_scale": spec.box_scale,
             "min_visib_fract": spec.min_visib_fract,
             "box": {split: box_source(split, spec, detections) for split in splits},
+            "detections_sha256": None if detections is None else file_sha256(detections),
             "targets_without_detection": {split: missed for split, (_, missed) in planned.items() if missed},
         }
         (staging / CROP_INFO).write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
@@ -285,6 +286,14 @@ def _write_splits(source: Path, staging: Path, plans: dict, focal: float, size: 
                     ]
     if targets:
         dump_json(staging / "test_targets_bop19.json", targets, one_line_entries=False)
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """The SHA-256 of a file's bytes (crop_info.json records the detections file's: what its crops were made
+    around)."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def box_source(split: str, spec: CropSpec, detections: str | os.PathLike | None) -> str:

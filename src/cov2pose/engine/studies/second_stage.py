@@ -130,8 +130,8 @@ def run_second_stage(
 
     ``config_name`` and ``overrides``: the first stage's config and its overrides, which the second model's
     training starts from (then ``demo.second_stage.overrides``, then its data, input size and folders).
-    With ``trainer.resume=auto`` (``cov2pose two-stage --resume``) an object's crops of an earlier run are
-    kept if the boxes are the same as theirs, and its model trains on from its last epoch.
+    An object's crops of an earlier run (``cov2pose two-stage --resume``) are kept if they were made with the
+    same settings around the same boxes; with ``trainer.resume=auto`` its model trains on from its last epoch.
     Returns ``{"per_object" (scores on the crops), "boxes", "crop", "timing_s"}``: metrics.json's
     ``"second_stage"``."""
     from cov2pose._files import write_text_atomic
@@ -144,14 +144,10 @@ def run_second_stage(
     boxes = root / "boxes.json"
     first = read_results_csv(out / FIRST_RESULTS)
     entries = detections_from_poses(data, cfg.data.test_split, first)
-    text = json.dumps(entries, indent=1) + "\n"
-    crops_current = cfg.trainer.resume == "auto" and boxes.is_file() and boxes.read_text("utf-8") == text
-    write_text_atomic(boxes, text)
+    write_text_atomic(boxes, json.dumps(entries, indent=1) + "\n")
     per_object, rows, timing = {}, [], {}
     for obj_id in cfg.data.objects:
         tic = time.perf_counter()
-        if not crops_current:  # crops of an earlier run around other boxes (this command wrote them)
-            shutil.rmtree(root / f"obj_{obj_id:06d}" / "crops", ignore_errors=True)
         scores, uncropped = _second_model(cfg, data, root, obj_id, boxes, (config_name, overrides), progress)
         timing[f"second stage obj {obj_id}"] = round(time.perf_counter() - tic, 1)
         per_object[str(obj_id)] = scores
@@ -207,7 +203,7 @@ def _second_model(
     spec = CropSpec(size=stage.size, box_scale=stage.box_scale, jitter=stage.jitter, seed=cfg.seed)
     splits = [*cfg.data.train_splits, cfg.data.test_split]
     if not _crops_made_with(crops, spec, splits, boxes):  # else an earlier run's, kept by --resume
-        shutil.rmtree(crops, ignore_errors=True)  # crops this command made with other settings
+        shutil.rmtree(crops, ignore_errors=True)  # crops this command made with other settings or boxes
         crop_dataset(data, crops, splits, [obj_id], spec, progress, boxes)
     if not (crops / "test_targets_bop19.json").is_file():  # the first stage boxed none of its targets
         missed = json.loads((crops / CROP_INFO).read_text(encoding="utf-8"))["targets_without_detection"]
@@ -238,14 +234,15 @@ def _second_model(
 def _crops_made_with(crops: Path, spec, splits: Sequence[str], boxes: Path) -> bool:
     """Whether ``crops`` is a whole crop_dataset output (written in one rename) of ``splits`` with ``spec``'s
     size, box scale and box sources (the jitter and its seed among them), around ``boxes``."""
-    from cov2pose.data.object_crop import CROP_INFO, box_source
+    from cov2pose.data.object_crop import CROP_INFO, box_source, file_sha256
 
     try:
         info = json.loads((crops / CROP_INFO).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return False
     made = (info.get("splits"), info.get("size"), info.get("box_scale"), info.get("box"))
-    return made == (list(splits), spec.size, spec.box_scale, {s: box_source(s, spec, boxes) for s in splits})
+    wanted = (list(splits), spec.size, spec.box_scale, {s: box_source(s, spec, boxes) for s in splits})
+    return made == wanted and info.get("detections_sha256") == file_sha256(boxes)
 
 
 _COLUMNS = (("add(-s)", 1), ("rotation_error_deg_mean", 2), ("translation_error_mm_mean", 2), ("ar", 1))
