@@ -14,6 +14,7 @@ from cov2pose.data.bop_io import load_model_points, load_scene
 from cov2pose.data.object_crop import (
     CropSpec,
     crop_dataset,
+    crops_made_with,
     pose_from_virtual,
     pose_to_virtual,
     rotation_to_ray,
@@ -190,6 +191,40 @@ def test_the_cli_writes_a_new_dataset_and_refuses_a_folder_with_files(source, tm
     assert main(["crop", str(source), str(tmp_path / "full"), "--objects", "1"]) == 2
     assert "is not an empty folder" in capsys.readouterr().err
     assert (tmp_path / "full" / "keep.txt").read_text() == "mine"
+
+
+def test_crops_are_made_with_their_own_arguments_only(source, cropped, tmp_path):
+    """``crops_made_with`` holds for the arguments that made the crops (cropping again with them writes the
+    same image bytes) and fails when any of them differs, or the detections file's bytes change."""
+    import filecmp
+
+    splits, spec = ["train_pbr", "test"], CropSpec(size=64)
+    assert crops_made_with(cropped, source, splits, [1, 2], spec, None)
+    again = crop_dataset(source, tmp_path / "again", splits, [1, 2], spec)
+    images = sorted(p.relative_to(cropped) for p in cropped.rglob("*.jpg")) + sorted(
+        p.relative_to(cropped) for p in cropped.rglob("*.png")
+    )
+    assert images and all(filecmp.cmp(cropped / p, again / p, shallow=False) for p in images)
+    for other in (
+        dict(size=48),
+        dict(focal=200.0),
+        dict(box_scale=2.0),
+        dict(min_visib_fract=0.5),
+        dict(jitter=0.1),
+        dict(jitter=0.0, seed=3),
+    ):
+        changed = CropSpec(**{"size": 64, **other})
+        made = crops_made_with(cropped, source, splits, [1, 2], changed, None)
+        assert made == (other == dict(jitter=0.0, seed=3)), other  # the seed only moves jittered boxes
+    assert not crops_made_with(cropped, source, splits, [1], spec, None)
+    assert not crops_made_with(cropped, source, ["train_pbr"], [1, 2], spec, None)
+    assert not crops_made_with(tmp_path / "none", source, splits, [1, 2], spec, None)
+    det = _write(tmp_path / "det.json", _detections_of_truth(source))
+    assert not crops_made_with(cropped, source, splits, [1, 2], spec, det)
+    detected = crop_dataset(source, tmp_path / "detected", splits, [1, 2], spec, False, det)
+    assert crops_made_with(detected, source, splits, [1, 2], spec, det)
+    _write(det, _detections_of_truth(source, shift=(2.0, 0.0)))  # the same path, other boxes
+    assert not crops_made_with(detected, source, splits, [1, 2], spec, det)
 
 
 def test_objects_without_instances_are_refused_by_name(source, tmp_path):

@@ -27,6 +27,7 @@ zoom-in shifts its training boxes the same way; their scale needs no jitter, the
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import shutil
@@ -245,15 +246,8 @@ def crop_dataset(
                 shutil.copytree(source / name, staging / name)
         _write_splits(source, staging, plans, focal, spec.size, progress)
         info = {
-            "source": str(source.resolve()),
-            "splits": list(splits),
-            "objects": [int(o) for o in obj_ids],
-            "size": spec.size,
+            **crop_settings(source, splits, obj_ids, spec, detections),
             "focal": focal,
-            "box_scale": spec.box_scale,
-            "min_visib_fract": spec.min_visib_fract,
-            "box": {split: box_source(split, spec, detections) for split in splits},
-            "detections_sha256": None if detections is None else file_sha256(detections),
             "targets_without_detection": {split: missed for split, (_, missed) in planned.items() if missed},
         }
         (staging / CROP_INFO).write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
@@ -288,12 +282,46 @@ def _write_splits(source: Path, staging: Path, plans: dict, focal: float, size: 
         dump_json(staging / "test_targets_bop19.json", targets, one_line_entries=False)
 
 
-def file_sha256(path: str | os.PathLike) -> str:
-    """The SHA-256 of a file's bytes (crop_info.json records the detections file's: what its crops were made
-    around)."""
-    import hashlib
+def crop_settings(
+    source: str | os.PathLike,
+    splits: Sequence[str],
+    obj_ids: Sequence[int],
+    spec: CropSpec,
+    detections: str | os.PathLike | None,
+) -> dict:
+    """What a :func:`crop_dataset` output is made from, as its crop_info.json records it: the source, splits,
+    objects, ``spec`` (the jitter and its seed in the training splits' box sources), and the detections
+    file's path and SHA-256."""
+    digest = None if detections is None else hashlib.sha256(Path(detections).read_bytes()).hexdigest()
+    return {
+        "source": str(Path(source).resolve()),
+        "splits": list(splits),
+        "objects": [int(o) for o in obj_ids],
+        "size": spec.size,
+        "focal_requested": spec.focal,
+        "box_scale": spec.box_scale,
+        "min_visib_fract": spec.min_visib_fract,
+        "box": {split: box_source(split, spec, detections) for split in splits},
+        "detections_sha256": digest,
+    }
 
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+def crops_made_with(
+    out: str | os.PathLike,
+    source: str | os.PathLike,
+    splits: Sequence[str],
+    obj_ids: Sequence[int],
+    spec: CropSpec,
+    detections: str | os.PathLike | None,
+) -> bool:
+    """Whether ``out`` is a whole :func:`crop_dataset` output (written in one rename) of these arguments: its
+    crop_info.json records the same :func:`crop_settings`, so cropping again would write the same images."""
+    try:
+        info = json.loads((Path(out) / CROP_INFO).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    wanted = crop_settings(source, splits, obj_ids, spec, detections)
+    return isinstance(info, dict) and {key: info.get(key) for key in wanted} == wanted
 
 
 def box_source(split: str, spec: CropSpec, detections: str | os.PathLike | None) -> str:

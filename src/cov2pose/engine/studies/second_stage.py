@@ -193,7 +193,7 @@ def _second_model(
 ) -> tuple[dict[str, Any], Path | None]:
     """Crop, train, evaluate and map back one object's second model: (its scores, the uncropped CSV); an
     object none of whose test targets the first stage boxed scores 0 without a second model (None)."""
-    from cov2pose.data.object_crop import CROP_INFO, CropSpec, crop_dataset, uncrop_results
+    from cov2pose.data.object_crop import CROP_INFO, CropSpec, crop_dataset, crops_made_with, uncrop_results
     from cov2pose.engine.config import load_config
     from cov2pose.engine.inference.evaluation import MISSED_KEY, evaluate
     from cov2pose.engine.training.run import TrainingFailed, train
@@ -202,7 +202,7 @@ def _second_model(
     crops, run, ev = folder / "crops", folder / "run", folder / "eval"
     spec = CropSpec(size=stage.size, box_scale=stage.box_scale, jitter=stage.jitter, seed=cfg.seed)
     splits = [*cfg.data.train_splits, cfg.data.test_split]
-    if not _crops_made_with(crops, spec, splits, boxes):  # else an earlier run's, kept by --resume
+    if not crops_made_with(crops, data, splits, [obj_id], spec, boxes):  # else kept by --resume
         shutil.rmtree(crops, ignore_errors=True)  # crops this command made with other settings or boxes
         crop_dataset(data, crops, splits, [obj_id], spec, progress, boxes)
     if not (crops / "test_targets_bop19.json").is_file():  # the first stage boxed none of its targets
@@ -229,20 +229,6 @@ def _second_model(
     uncropped = ev / "results_uncropped.csv"
     uncrop_results(ev / "results.csv", crops, uncropped, split=cfg.data.test_split)
     return metrics["per_object"][str(obj_id)], uncropped
-
-
-def _crops_made_with(crops: Path, spec, splits: Sequence[str], boxes: Path) -> bool:
-    """Whether ``crops`` is a whole crop_dataset output (written in one rename) of ``splits`` with ``spec``'s
-    size, box scale and box sources (the jitter and its seed among them), around ``boxes``."""
-    from cov2pose.data.object_crop import CROP_INFO, box_source, file_sha256
-
-    try:
-        info = json.loads((crops / CROP_INFO).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    made = (info.get("splits"), info.get("size"), info.get("box_scale"), info.get("box"))
-    wanted = (list(splits), spec.size, spec.box_scale, {s: box_source(s, spec, boxes) for s in splits})
-    return made == wanted and info.get("detections_sha256") == file_sha256(boxes)
 
 
 _COLUMNS = (("add(-s)", 1), ("rotation_error_deg_mean", 2), ("translation_error_mm_mean", 2), ("ar", 1))
