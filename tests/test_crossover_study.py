@@ -80,3 +80,32 @@ def test_a_rerun_is_its_own_series_and_stays_off_the_stages_axis(tmp_path):
     assert (tmp_path / "curve.png").stat().st_size > 0 and "rerun day 2" in (
         tmp_path / "summary.md"
     ).read_text()
+
+
+def test_a_leg_cut_by_a_stop_counts_the_time_its_resume_keeps(tmp_path):
+    """A leg cut by a stop keeps what it trained up to its last end-of-epoch checkpoint: that part of its time
+    belongs to the leg's training time, the part after it (done again by the resume) does not."""
+    import os
+
+    sys.path.insert(0, str(SCRIPT.parent))
+    from crossover import cut_leg_kept_seconds, cut_legs_seconds
+
+    run_dir = tmp_path / "spd_seed0"
+    assert cut_leg_kept_seconds(run_dir, 1000.0) == 0.0  # stopped before any epoch ended: nothing kept
+    last = run_dir / "obj_000001" / "checkpoints" / "last.ckpt"
+    last.parent.mkdir(parents=True)
+    last.write_bytes(b"")
+    os.utime(last, (1100.0, 1100.0))
+    assert cut_leg_kept_seconds(run_dir, 1000.0) == 100.0  # its epoch ended 100 s after the leg began
+    assert cut_leg_kept_seconds(run_dir, 1200.0) == 0.0  # an earlier leg's checkpoint
+    cuts = [
+        {"key": ["spd", 0, 6, 4, None], "train_s_kept": 100.0},
+        {"key": ["spd", 0, 6, 4, None], "train_s_kept": 5.0},
+    ]
+    cuts += [
+        {"key": ["gap_mlp", 0, 6, 4, None], "train_s_kept": 70.0},
+        {"key": ["spd", 0, 6, 2, None], "train_s_kept": 9.0},
+    ]
+    (tmp_path / "cut_legs.jsonl").write_text("".join(json.dumps(c) + "\n" for c in cuts))
+    assert cut_legs_seconds(tmp_path, ["spd", 0, 6, 4, None]) == 105.0
+    assert cut_legs_seconds(tmp_path, ["spd", 0, 7, 4, None]) == 0.0

@@ -20,6 +20,9 @@ carry the label and are their own series in the plot and the table, beside the f
 
 Resumable: a milestone with a row in DIR/curve.jsonl is not run again; an interrupted run continues from
 its last completed epoch. The rows are copied to --record (docs/results/crossover/curve.jsonl) as they come.
+A row's ``train_s_this_leg`` is the wall time of training from the previous milestone to this one: of a leg
+cut by a stop and resumed, the cut attempt's time to its last completed epoch (DIR/cut_legs.jsonl) plus the
+resumed attempt's.
 """
 
 from __future__ import annotations
@@ -105,18 +108,37 @@ def samples_counter():
     return SamplesSeen()
 
 
-def milestone(out: Path, variant: str, seed: int, epochs: int, extra: list[str], stages: int) -> dict:
+def cut_leg_kept_seconds(run_dir: Path, leg_start: float) -> float:
+    """Of a leg cut by a stop: its wall time up to its last end-of-epoch checkpoint, the part that its resume
+    keeps (0 when it finished no epoch; the steps after it are done again)."""
+    last = run_dir / "obj_000001" / "checkpoints" / "last.ckpt"
+    return max(0.0, last.stat().st_mtime - leg_start) if last.is_file() else 0.0
+
+
+def cut_legs_seconds(out: Path, key: list) -> float:
+    """The kept seconds of the earlier, cut attempts of the leg ``key`` (DIR/cut_legs.jsonl)."""
+    return sum(r["train_s_kept"] for r in read_rows(out / "cut_legs.jsonl") if r["key"] == key)
+
+
+def milestone(
+    out: Path, variant: str, seed: int, epochs: int, extra: list[str], stages: int, rerun: str | None
+) -> dict:
     from cov2pose.engine.inference.evaluation import evaluate
     from cov2pose.engine.training.run import train
 
     cfg = config(out, variant, seed, epochs, extra, stages)
     counter = samples_counter()
-    tic = time.perf_counter()
+    key = [variant, seed, stages, epochs, rerun]
+    leg_start, tic = time.time(), time.perf_counter()
     results = train(cfg, callbacks=[counter])
-    if results[0].status != "finished":
-        raise RuntimeError(f"{variant} seed {seed} epoch {epochs}: {results[0].message}")
-    train_s = time.perf_counter() - tic
     run_dir = Path(cfg.trainer.out_dir)
+    if results[0].status != "finished":  # a stop (SIGTERM): what its resume keeps counts in the leg's time
+        kept = {"key": key, "train_s_kept": round(cut_leg_kept_seconds(run_dir, leg_start), 1)}
+        with open(out / "cut_legs.jsonl", "a") as f:
+            f.write(json.dumps(kept) + "\n")
+        raise RuntimeError(f"{variant} seed {seed} epoch {epochs}: {results[0].message}")
+    cut_s = cut_legs_seconds(out, key)
+    train_s = time.perf_counter() - tic + cut_s
     metrics = evaluate(
         run_dir,
         out / "data",
@@ -136,6 +158,7 @@ def milestone(out: Path, variant: str, seed: int, epochs: int, extra: list[str],
         "epochs": epochs,
         "samples": counter.samples,
         "train_s_this_leg": round(train_s, 1),
+        **({"train_s_of_cut_attempts": round(cut_s, 1)} if cut_s else {}),
         "metrics": obj,
     }
 
@@ -167,7 +190,7 @@ def run(args) -> None:
             done = {(r["head"], r["seed"], r["stages"], r["epochs"], r.get("rerun")) for r in rows}
             if (variant, seed, args.stages, epochs, args.rerun) in done:
                 continue
-            row = milestone(out, variant, seed, epochs, args.override, args.stages)
+            row = milestone(out, variant, seed, epochs, args.override, args.stages, args.rerun)
             if args.rerun is not None:
                 row["rerun"] = args.rerun
             print(json.dumps(row), flush=True)

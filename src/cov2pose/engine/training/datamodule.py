@@ -252,7 +252,7 @@ class PoseDataModule(pl.LightningDataModule):
         return self.eval_base.image_paths()
 
     def _cached_features(self) -> tuple[torch.Tensor, dict[str, int]]:
-        from cov2pose.engine.training.feature_cache import ImageListDataset
+        from cov2pose.engine.training.feature_cache import CACHE_DTYPE, ImageListDataset
         from cov2pose.models.features import extract_features
 
         extractor = self.split.prefix if self.split is not None else self.backbone
@@ -263,7 +263,10 @@ class PoseDataModule(pl.LightningDataModule):
             if not self.progress:  # no bar: say what the next minutes are spent on, and how long it took
                 print(f"caching backbone features of {len(paths)} images ...", file=sys.stderr, flush=True)
             tic = time.perf_counter()
-            features = extract_features(extractor, images, self.data.cache_batch_size, progress=self.progress)
+            batch_size = self.data.cache_batch_size
+            features = extract_features(
+                extractor, images, batch_size, progress=self.progress, dtype=CACHE_DTYPE
+            )
             if not self.progress:
                 print(f"cached in {time.perf_counter() - tic:.0f} s", file=sys.stderr, flush=True)
             return features
