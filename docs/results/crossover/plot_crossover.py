@@ -132,7 +132,7 @@ def plot_stages(plt, axis: list[tuple[int, dict]], folder: Path) -> None:
         ax.set_xlabel("trainable backbone stages (the last K of Lite0's 7)")
         ax.set_title(label)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=8, loc="upper left")  # the low-K corner is empty
     epochs, samples = axis[0][1]["epochs"], axis[0][1]["samples"]
     budget = f"{epochs} epochs ({samples / 1000:.0f}k samples) per run"
     fig.suptitle(f"Benchmark duck, seed 0, {budget}, plateau LR")
