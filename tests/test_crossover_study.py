@@ -90,14 +90,13 @@ def test_a_leg_cut_by_a_stop_counts_the_time_its_resume_keeps(tmp_path):
     sys.path.insert(0, str(SCRIPT.parent))
     from crossover import cut_leg_kept_seconds, cut_legs_seconds
 
-    run_dir = tmp_path / "spd_seed0"
-    assert cut_leg_kept_seconds(run_dir, 1000.0) == 0.0  # stopped before any epoch ended: nothing kept
-    last = run_dir / "obj_000001" / "checkpoints" / "last.ckpt"
+    last = tmp_path / "spd_seed0" / "obj_000001" / "checkpoints" / "last.ckpt"
+    assert cut_leg_kept_seconds(last, 1000.0) == 0.0  # stopped before any epoch ended: nothing kept
     last.parent.mkdir(parents=True)
     last.write_bytes(b"")
     os.utime(last, (1100.0, 1100.0))
-    assert cut_leg_kept_seconds(run_dir, 1000.0) == 100.0  # its epoch ended 100 s after the leg began
-    assert cut_leg_kept_seconds(run_dir, 1200.0) == 0.0  # an earlier leg's checkpoint
+    assert cut_leg_kept_seconds(last, 1000.0) == 100.0  # its epoch ended 100 s after the leg began
+    assert cut_leg_kept_seconds(last, 1200.0) == 0.0  # an earlier leg's checkpoint
     cuts = [
         {"key": ["spd", 0, 6, 4, None], "train_s_kept": 100.0},
         {"key": ["spd", 0, 6, 4, None], "train_s_kept": 5.0},

@@ -108,11 +108,10 @@ def samples_counter():
     return SamplesSeen()
 
 
-def cut_leg_kept_seconds(run_dir: Path, leg_start: float) -> float:
-    """Of a leg cut by a stop: its wall time up to its last end-of-epoch checkpoint, the part that its resume
-    keeps (0 when it finished no epoch; the steps after it are done again)."""
-    last = run_dir / "obj_000001" / "checkpoints" / "last.ckpt"
-    return max(0.0, last.stat().st_mtime - leg_start) if last.is_file() else 0.0
+def cut_leg_kept_seconds(last_ckpt: Path, leg_start: float) -> float:
+    """Of a leg cut by a stop: its wall time up to its last end-of-epoch checkpoint ``last_ckpt``, the part
+    that its resume keeps (0 when it finished no epoch; the steps after it are done again)."""
+    return max(0.0, last_ckpt.stat().st_mtime - leg_start) if last_ckpt.is_file() else 0.0
 
 
 def cut_legs_seconds(out: Path, key: list) -> float:
@@ -124,7 +123,7 @@ def milestone(
     out: Path, variant: str, seed: int, epochs: int, extra: list[str], stages: int, rerun: str | None
 ) -> dict:
     from cov2pose.engine.inference.evaluation import evaluate
-    from cov2pose.engine.training.run import train
+    from cov2pose.engine.training.run import LAST_CKPT, object_run_dir, train
 
     cfg = config(out, variant, seed, epochs, extra, stages)
     counter = samples_counter()
@@ -133,7 +132,8 @@ def milestone(
     results = train(cfg, callbacks=[counter])
     run_dir = Path(cfg.trainer.out_dir)
     if results[0].status != "finished":  # a stop (SIGTERM): what its resume keeps counts in the leg's time
-        kept = {"key": key, "train_s_kept": round(cut_leg_kept_seconds(run_dir, leg_start), 1)}
+        last_ckpt = object_run_dir(cfg, 1) / "checkpoints" / LAST_CKPT
+        kept = {"key": key, "train_s_kept": round(cut_leg_kept_seconds(last_ckpt, leg_start), 1)}
         with open(out / "cut_legs.jsonl", "a") as f:
             f.write(json.dumps(kept) + "\n")
         raise RuntimeError(f"{variant} seed {seed} epoch {epochs}: {results[0].message}")
