@@ -82,21 +82,40 @@ def test_a_rerun_is_its_own_series_and_stays_off_the_stages_axis(tmp_path):
     ).read_text()
 
 
-def test_a_leg_cut_by_a_stop_counts_the_time_its_resume_keeps(tmp_path):
-    """A leg cut by a stop keeps what it trained up to its last end-of-epoch checkpoint: that part of its time
-    belongs to the leg's training time, the part after it (done again by the resume) does not."""
-    import os
+def test_a_leg_cut_by_a_stop_counts_the_time_its_resume_keeps(tmp_path, monkeypatch):
+    """A leg cut by a stop, even a SIGKILL, keeps what it trained up to the checkpoint its resume continues
+    from: that part of its time belongs to the leg's training time, the part after it (done again) does
+    not. The time travels in the checkpoint, through the safe (weights-only) load that resumes a run."""
+    import time
+
+    import torch
 
     sys.path.insert(0, str(SCRIPT.parent))
-    from crossover import cut_leg_kept_seconds, cut_legs_seconds
+    from crossover import METER_STATE_KEY, cut_legs_seconds, leg_meter
 
-    last = tmp_path / "spd_seed0" / "obj_000001" / "checkpoints" / "last.ckpt"
-    assert cut_leg_kept_seconds(last, 1000.0) == 0.0  # stopped before any epoch ended: nothing kept
-    last.parent.mkdir(parents=True)
-    last.write_bytes(b"")
-    os.utime(last, (1100.0, 1100.0))
-    assert cut_leg_kept_seconds(last, 1000.0) == 100.0  # its epoch ended 100 s after the leg began
-    assert cut_leg_kept_seconds(last, 1200.0) == 0.0  # an earlier leg's checkpoint
+    clock = [1000.0]
+    monkeypatch.setattr(time, "perf_counter", lambda: clock[0])
+    key = ["spd", 0, 6, 4, None]
+    cut = leg_meter(key)
+    cut.on_train_batch_end(None, None, None, {"R": torch.zeros(8, 3, 3)}, 0)
+    clock[0] = 1100.0  # an epoch ends 100 s into the attempt: its checkpoint is saved
+    torch.save({"callbacks": {cut.state_key: cut.state_dict()}}, tmp_path / "last.ckpt")
+    clock[0] = 1150.0  # the attempt is killed 50 s later
+    saved = torch.load(tmp_path / "last.ckpt", weights_only=True)["callbacks"][METER_STATE_KEY]
+
+    clock[0] = 2000.0
+    resumed = leg_meter(key)
+    resumed.load_state_dict(saved)
+    clock[0] = 2030.0
+    assert resumed.samples == 8 and resumed.leg_seconds() == 130.0  # 100 kept + 30 of this attempt
+    next_leg = leg_meter(["spd", 0, 6, 8, None])
+    next_leg.load_state_dict(saved)
+    assert next_leg.samples == 8 and next_leg.leg_seconds() == 0.0  # the next leg starts its own clock
+    older = leg_meter(key)
+    older.load_state_dict({"samples": 54000})  # a checkpoint of before the time was kept
+    assert older.samples == 54000 and older.leg_seconds() == 0.0
+
+    # such older attempts' kept time, as recorded in DIR/cut_legs.jsonl, counts for their own leg only
     cuts = [
         {"key": ["spd", 0, 6, 4, None], "train_s_kept": 100.0},
         {"key": ["spd", 0, 6, 4, None], "train_s_kept": 5.0},

@@ -21,8 +21,8 @@ carry the label and are their own series in the plot and the table, beside the f
 Resumable: a milestone with a row in DIR/curve.jsonl is not run again; an interrupted run continues from
 its last completed epoch. The rows are copied to --record (docs/results/crossover/curve.jsonl) as they come.
 A row's ``train_s_this_leg`` is the wall time of training from the previous milestone to this one: of a leg
-cut by a stop and resumed, the cut attempt's time to its last completed epoch (DIR/cut_legs.jsonl) plus the
-resumed attempt's.
+cut by a stop and resumed, the cut attempt's time to its last completed epoch, which the checkpoints keep
+(before they did: DIR/cut_legs.jsonl), plus the resumed attempt's; ``train_s_of_cut_attempts`` the former.
 """
 
 from __future__ import annotations
@@ -87,35 +87,50 @@ def config(out: Path, variant: str, seed: int, epochs: int, extra: list[str], st
     )
 
 
-def samples_counter():
+# the meter's key in the checkpoints: the one its first version, a counter of samples alone, had, so that
+# the runs' existing checkpoints restore into it
+METER_STATE_KEY = "samples_counter.<locals>.SamplesSeen"
+
+
+def leg_meter(key: list):
+    """A callback that meters a run's training samples and the wall seconds of its leg ``key`` (from the
+    meter's creation, just before training). Both are kept in every checkpoint the run saves, so a resumed
+    run counts on, and a leg whose attempt was cut — a SIGTERM or a SIGKILL alike — counts the attempt's time
+    up to the checkpoint its resume continues from; the steps after it are done again, and not counted."""
     import lightning.pytorch as pl
 
-    class SamplesSeen(pl.Callback):
-        """Training samples seen, kept in the run's checkpoints (so a resumed run counts on)."""
+    leg = json.dumps(key)
 
+    class LegMeter(pl.Callback):
         def __init__(self):
             self.samples = 0
+            self.seconds_before = 0.0  # this leg's earlier attempts, to the checkpoint resumed from
+            self.start = time.perf_counter()
+
+        @property
+        def state_key(self) -> str:
+            return METER_STATE_KEY
+
+        def leg_seconds(self) -> float:
+            return self.seconds_before + time.perf_counter() - self.start
 
         def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx):
             self.samples += len(batch["R"])
 
         def state_dict(self):
-            return {"samples": self.samples}
+            return {"samples": self.samples, "leg": leg, "leg_seconds": self.leg_seconds()}
 
         def load_state_dict(self, state):
             self.samples = int(state["samples"])
+            if state.get("leg") == leg:  # an earlier leg's checkpoint, or one of before the time was kept: 0
+                self.seconds_before = float(state["leg_seconds"])
 
-    return SamplesSeen()
-
-
-def cut_leg_kept_seconds(last_ckpt: Path, leg_start: float) -> float:
-    """Of a leg cut by a stop: its wall time up to its last end-of-epoch checkpoint ``last_ckpt``, the part
-    that its resume keeps (0 when it finished no epoch; the steps after it are done again)."""
-    return max(0.0, last_ckpt.stat().st_mtime - leg_start) if last_ckpt.is_file() else 0.0
+    return LegMeter()
 
 
 def cut_legs_seconds(out: Path, key: list) -> float:
-    """The kept seconds of the earlier, cut attempts of the leg ``key`` (DIR/cut_legs.jsonl)."""
+    """The kept seconds of the leg ``key``'s attempts cut before the checkpoints kept the leg's time, as
+    recorded in DIR/cut_legs.jsonl (by the driver on a SIGTERM, or by hand from their epoch log lines)."""
     return sum(r["train_s_kept"] for r in read_rows(out / "cut_legs.jsonl") if r["key"] == key)
 
 
@@ -123,22 +138,17 @@ def milestone(
     out: Path, variant: str, seed: int, epochs: int, extra: list[str], stages: int, rerun: str | None
 ) -> dict:
     from cov2pose.engine.inference.evaluation import evaluate
-    from cov2pose.engine.training.run import LAST_CKPT, object_run_dir, train
+    from cov2pose.engine.training.run import train
 
     cfg = config(out, variant, seed, epochs, extra, stages)
-    counter = samples_counter()
     key = [variant, seed, stages, epochs, rerun]
-    leg_start, tic = time.time(), time.perf_counter()
-    results = train(cfg, callbacks=[counter])
-    run_dir = Path(cfg.trainer.out_dir)
-    if results[0].status != "finished":  # a stop (SIGTERM): what its resume keeps counts in the leg's time
-        last_ckpt = object_run_dir(cfg, 1) / "checkpoints" / LAST_CKPT
-        kept = {"key": key, "train_s_kept": round(cut_leg_kept_seconds(last_ckpt, leg_start), 1)}
-        with open(out / "cut_legs.jsonl", "a") as f:
-            f.write(json.dumps(kept) + "\n")
+    meter = leg_meter(key)
+    results = train(cfg, callbacks=[meter])
+    if results[0].status != "finished":  # a stop: the checkpoint resumed from holds the time kept
         raise RuntimeError(f"{variant} seed {seed} epoch {epochs}: {results[0].message}")
-    cut_s = cut_legs_seconds(out, key)
-    train_s = time.perf_counter() - tic + cut_s
+    recorded_cut_s = cut_legs_seconds(out, key)
+    train_s, cut_s = meter.leg_seconds() + recorded_cut_s, meter.seconds_before + recorded_cut_s
+    run_dir = Path(cfg.trainer.out_dir)
     metrics = evaluate(
         run_dir,
         out / "data",
@@ -156,7 +166,7 @@ def milestone(
         "seed": seed,
         "stages": stages,
         "epochs": epochs,
-        "samples": counter.samples,
+        "samples": meter.samples,
         "train_s_this_leg": round(train_s, 1),
         **({"train_s_of_cut_attempts": round(cut_s, 1)} if cut_s else {}),
         "metrics": obj,
