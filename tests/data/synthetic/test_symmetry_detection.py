@@ -7,7 +7,13 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from cov2pose.data.synthetic.symmetry import detect_symmetries, sample_surface
+from cov2pose.data.synthetic.symmetry import (
+    detect_symmetries,
+    model_symmetries,
+    sample_surface,
+    texture_at_match_scale,
+)
+from cov2pose.render import RenderMesh
 
 
 def _detect(mesh, colors=None):
@@ -68,3 +74,61 @@ def test_an_irregular_shape_has_none():
     rng = np.random.default_rng(0)
     mesh = trimesh.convex.convex_hull(rng.normal(size=(40, 3)) * [50, 30, 20])
     assert _detect(mesh) == {}
+
+
+def _box_printed_alike_front_and_back(extra_front_mark: bool = False):
+    """The printed box with a new print: front and back (+-y) alike, the two ends (+-x) alike, top and bottom
+    plain. Each printed face has a coarse block in one corner (no half turn of the face keeps it) under a
+    fine per-texel noise. So the half turn about z is a symmetry of the appearance and no other rotation is;
+    ``extra_front_mark`` adds a second block to the front only, which breaks the half turn too."""
+    from cov2pose.data.synthetic.printed_box import FACES, printed_box_model
+
+    mesh = printed_box_model().mesh
+    height, width = mesh.texture.shape[:2]
+    texture = np.full_like(mesh.texture, 128)
+    rng = np.random.default_rng(0)
+    prints: dict[int, np.ndarray] = {}
+    for k, (normal, *_) in enumerate(FACES):
+        axis = int(np.argmax(np.abs(normal)))
+        cols = np.round(mesh.uv[4 * k : 4 * k + 4, 0] * width).astype(int)
+        rows = np.round((1.0 - mesh.uv[4 * k : 4 * k + 4, 1]) * height).astype(int)
+        region = np.s_[rows.min() : rows.max(), cols.min() : cols.max()]
+        if axis == 2:
+            continue  # top and bottom: plain
+        if axis not in prints:
+            shape = texture[region].shape
+            face = rng.integers(60, 200, size=shape, dtype=np.uint8)  # the fine print
+            face[: shape[0] // 3, : shape[1] // 3] = (20, 20, 160)  # the coarse block, top left
+            prints[axis] = face
+        texture[region] = prints[axis]
+        if extra_front_mark and tuple(normal) == (0, 1, 0):  # a third of the face each way, bottom right
+            face_h, face_w = prints[axis].shape[:2]
+            texture[region][-face_h // 3 :, -face_w // 3 :] = (230, 230, 30)
+    return RenderMesh(mesh.vertices, mesh.faces, mesh.normals, mesh.uv, texture)
+
+
+def test_a_fine_print_alike_front_and_back_keeps_the_half_turn_the_coarse_print_allows():
+    mesh = _box_printed_alike_front_and_back()
+    half_turn = Rotation.from_euler("z", 180, degrees=True).as_matrix()
+    assert _rotations(model_symmetries(mesh)) == [pytest.approx(half_turn, abs=1e-6)]
+    # compared texel by texel the fine print differs between any two neighbouring samples: no symmetry
+    raw = sample_surface(mesh.vertices, mesh.faces, None, mesh.uv, mesh.texture)
+    assert detect_symmetries(raw) == {}
+
+
+def test_a_coarse_mark_on_one_face_still_breaks_the_half_turn():
+    assert model_symmetries(_box_printed_alike_front_and_back(extra_front_mark=True)) == {}
+
+
+def test_the_texture_is_smoothed_at_the_match_radius_on_the_surface():
+    """A 100 x 100 mm square mapped onto a 200 x 200 texture has 2 texels per mm: a match radius of 3 mm
+    blurs an impulse into a Gaussian of standard deviation 6 texels."""
+    vertices = np.array([[0.0, 0, 0], [100, 0, 0], [100, 100, 0], [0, 100, 0]])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    uv = np.array([[0.0, 0], [1, 0], [1, 1], [0, 1]])
+    impulse = np.zeros((200, 200, 3), dtype=np.float32)
+    impulse[100, 100] = 1.0
+    blurred = texture_at_match_scale(impulse, uv, vertices, faces, radius=3.0)[..., 0]
+    offsets = np.arange(200) - 100.0
+    profile = blurred.sum(axis=0) / blurred.sum()
+    assert np.sqrt(profile @ offsets**2) == pytest.approx(6.0, rel=0.02)

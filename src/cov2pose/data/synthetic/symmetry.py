@@ -9,6 +9,9 @@ transforms, identity excluded).
 Detection tests rotations about candidate axes (the principal axes of the surface and the model axes,
 through the surface centroid): a rotation is a symmetry when every transformed surface sample has a
 sample of the original surface within ``tolerance`` x diameter, of a colour within ``color_tolerance``.
+For a textured mesh (:func:`model_symmetries`) the colours are those of the texture smoothed at that match
+radius: a fine print alike on two faces (a cereal box printed alike front and back) then passes, where
+texel by texel it would differ between any two samples; a print differing at a coarser scale still breaks.
 """
 
 from __future__ import annotations
@@ -72,6 +75,37 @@ def sample_surface(vertices, faces, colors=None, uv=None, texture=None, count=40
     return SurfaceSamples(points, sample_colors, centroid)
 
 
+def match_radius(samples: SurfaceSamples, tolerance: float = 0.01, tree: cKDTree | None = None) -> float:
+    """How far from a moved sample :func:`is_symmetry` looks for its match: ``tolerance`` x diameter plus
+    twice the median sample spacing (sampling leaves gaps of about that size)."""
+    tree = tree or cKDTree(samples.points)
+    spacing = float(np.median(np.asarray(tree.query(samples.points, k=2)[0])[:, 1]))
+    return tolerance * samples.diameter + 2.0 * spacing
+
+
+def texture_at_match_scale(texture: np.ndarray, uv, vertices, faces, radius: float) -> np.ndarray:
+    """``texture`` low-passed to the scale at which colours are compared: a Gaussian of sigma ``radius``
+    on the surface, in texture pixels at the surface's median (area-weighted) pixels per model unit.
+
+    A moved sample is matched with samples up to ``radius`` away. On a fine print the colour changes over
+    that distance, so unsmoothed even an exact symmetry of the print (a box printed alike front and back)
+    fails the colour test; smoothed, print differences finer than that scale no longer count."""
+    import cv2
+
+    v = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
+    t = np.asarray(uv, dtype=np.float64)[np.asarray(faces)] * [texture.shape[1], texture.shape[0]]
+    area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+    duv1, duv2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    pixels = 0.5 * np.abs(duv1[:, 0] * duv2[:, 1] - duv1[:, 1] * duv2[:, 0])
+    mapped = (area > 0) & (pixels > 0)
+    if not mapped.any():
+        return texture
+    order = np.argsort(pixels[mapped] / area[mapped])
+    ratio, weight = np.sqrt(pixels[mapped] / area[mapped])[order], area[mapped][order]
+    per_unit = float(ratio[np.searchsorted(np.cumsum(weight), 0.5 * weight.sum())])
+    return cv2.GaussianBlur(texture, (0, 0), sigmaX=max(radius * per_unit, 1e-3))
+
+
 def is_symmetry(
     samples: SurfaceSamples,
     R: np.ndarray,
@@ -84,10 +118,7 @@ def is_symmetry(
     tree = tree or cKDTree(samples.points)
     moved = samples.points @ np.asarray(R).T + np.asarray(t)
     distance, index = tree.query(moved, k=8)
-    limit = tolerance * samples.diameter
-    # Sampling leaves gaps of about the mean sample spacing: allow that on top of the tolerance.
-    spacing = float(np.median(np.asarray(tree.query(samples.points, k=2)[0])[:, 1]))
-    close = distance <= limit + 2.0 * spacing
+    close = distance <= match_radius(samples, tolerance, tree)
     color_gap = np.abs(samples.colors[index] - samples.colors[:, None, :]).max(axis=-1)
     matched = np.any(close & (color_gap <= color_tolerance), axis=1)
     # colour edges, where sampling and interpolation blur colours, may miss: allow 1% of the surface
@@ -231,4 +262,7 @@ def model_symmetries(mesh, statement: str = "detect", declared: dict | None = No
     if declared:
         return declared
     samples = sample_surface(vertices, mesh.faces, mesh.colors, mesh.uv, mesh.texture)
+    if mesh.texture is not None and mesh.uv is not None:  # the same points, colours at the test's scale
+        texture = texture_at_match_scale(mesh.texture, mesh.uv, vertices, mesh.faces, match_radius(samples))
+        samples = sample_surface(vertices, mesh.faces, mesh.colors, mesh.uv, texture)
     return detect_symmetries(samples)
