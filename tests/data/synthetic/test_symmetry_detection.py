@@ -129,6 +129,21 @@ def test_the_texture_is_smoothed_at_the_match_radius_on_the_surface():
     impulse = np.zeros((200, 200, 3), dtype=np.float32)
     impulse[100, 100] = 1.0
     blurred = texture_at_match_scale(impulse, uv, vertices, faces, radius=3.0)[..., 0]
-    offsets = np.arange(200) - 100.0
+    texel = 200 / blurred.shape[1]  # in the input's texels (a wide blur may come on a smaller texture)
+    centres = (np.arange(blurred.shape[1]) + 0.5) * texel
     profile = blurred.sum(axis=0) / blurred.sum()
-    assert np.sqrt(profile @ offsets**2) == pytest.approx(6.0, rel=0.02)
+    mean = profile @ centres
+    assert mean == pytest.approx(100.5, abs=0.5)
+    assert np.sqrt(profile @ (centres - mean) ** 2) == pytest.approx(6.0, rel=0.03)
+
+
+def test_a_wide_blur_on_a_large_texture_comes_on_fewer_texels_and_reads_alike():
+    vertices = np.array([[0.0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0]])
+    faces, uv = np.array([[0, 1, 2], [0, 2, 3]]), np.array([[0.0, 0], [1, 0], [1, 1], [0, 1]])
+    texture = np.zeros((2000, 2000, 3), dtype=np.uint8)
+    texture[:, 1000:] = 200  # left half dark, right half light
+    smoothed = texture_at_match_scale(texture, uv, vertices, faces, radius=1.0)  # sigma 200 texels
+    assert smoothed.shape[0] < 200 and smoothed.shape[1] < 200
+    row = smoothed[smoothed.shape[0] // 2, :, 0].astype(float)
+    assert row[0] < 10 and row[-1] > 190  # far from the edge: the halves' own colours
+    assert 80 < row[len(row) // 2] < 120  # at the edge: their mean

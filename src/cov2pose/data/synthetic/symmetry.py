@@ -85,7 +85,8 @@ def match_radius(samples: SurfaceSamples, tolerance: float = 0.01, tree: cKDTree
 
 def texture_at_match_scale(texture: np.ndarray, uv, vertices, faces, radius: float) -> np.ndarray:
     """``texture`` low-passed to the scale at which colours are compared: a Gaussian of sigma ``radius``
-    on the surface, in texture pixels at the surface's median (area-weighted) pixels per model unit.
+    on the surface, in texture pixels at the surface's median (area-weighted) pixels per model unit; the
+    result may have fewer texels than ``texture`` (a uv map reads it alike).
 
     A moved sample is matched with samples up to ``radius`` away. On a fine print the colour changes over
     that distance, so unsmoothed even an exact symmetry of the print (a box printed alike front and back)
@@ -103,7 +104,14 @@ def texture_at_match_scale(texture: np.ndarray, uv, vertices, faces, radius: flo
     order = np.argsort(pixels[mapped] / area[mapped])
     ratio, weight = np.sqrt(pixels[mapped] / area[mapped])[order], area[mapped][order]
     per_unit = float(ratio[np.searchsorted(np.cumsum(weight), 0.5 * weight.sum())])
-    return cv2.GaussianBlur(texture, (0, 0), sigmaX=max(radius * per_unit, 1e-3))
+    sigma = max(radius * per_unit, 1e-3)
+    # the blur removes what a coarser texture lacks: shrink it to ~3 texels per sigma first (uv lookups
+    # are relative, so the smaller texture maps alike) and a wide blur stays cheap on a large texture
+    shrink = min(1.0, 3.0 / sigma)
+    if shrink < 1.0:
+        size = (max(1, round(texture.shape[1] * shrink)), max(1, round(texture.shape[0] * shrink)))
+        texture, sigma = cv2.resize(texture, size, interpolation=cv2.INTER_AREA), sigma * shrink
+    return cv2.GaussianBlur(texture, (0, 0), sigmaX=sigma)
 
 
 def is_symmetry(
