@@ -130,7 +130,8 @@ def leg_meter(key: list):
 
 def cut_legs_seconds(out: Path, key: list) -> float:
     """The kept seconds of the leg ``key``'s attempts cut before the checkpoints kept the leg's time, as
-    recorded in DIR/cut_legs.jsonl (by the driver on a SIGTERM, or by hand from their epoch log lines)."""
+    recorded in DIR/cut_legs.jsonl (by the driver's earlier version on a SIGTERM, or by hand from their epoch
+    log lines); the driver no longer writes there, since the checkpoints keep that time."""
     return sum(r["train_s_kept"] for r in read_rows(out / "cut_legs.jsonl") if r["key"] == key)
 
 

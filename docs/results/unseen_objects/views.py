@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cov2pose.data.synthetic.objects import load_mesh_file
-from cov2pose.render import Instance, Light, Renderer
+from cov2pose.render import Instance, Light, Renderer, default_intrinsics
 
 TARGETS = ("cereal", "can")
 SIDE = 240
@@ -25,8 +25,8 @@ def side_views(mesh_path: Path) -> np.ndarray:
     model = load_mesh_file(mesh_path)
     renderer = Renderer(SIDE, SIDE)
     renderer.add_mesh("target", model.mesh)
-    K = np.array([[300.0, 0, SIDE / 2], [0, 300.0, SIDE / 2], [0, 0, 1]])
-    distance = 1.6 * float(np.ptp(model.mesh.vertices, axis=0).max())
+    K = default_intrinsics(SIDE, SIDE)
+    distance = 1.6 * float(np.ptp(model.mesh.vertices, axis=0).max())  # every side view fits the tile
     tilt = Rotation.from_euler("x", 90, degrees=True).as_matrix()  # model +z to the image's up
     row = []
     for azimuth in (0, 90, 180, 270):

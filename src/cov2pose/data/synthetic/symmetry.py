@@ -101,9 +101,9 @@ def texture_at_match_scale(texture: np.ndarray, uv, vertices, faces, radius: flo
     mapped = (area > 0) & (pixels > 0)
     if not mapped.any():
         return texture
-    order = np.argsort(pixels[mapped] / area[mapped])
-    ratio, weight = np.sqrt(pixels[mapped] / area[mapped])[order], area[mapped][order]
-    per_unit = float(ratio[np.searchsorted(np.cumsum(weight), 0.5 * weight.sum())])
+    ratio, weight = np.sqrt(pixels[mapped] / area[mapped]), area[mapped]
+    order = np.argsort(ratio)  # the area-weighted median of the texels per unit
+    per_unit = float(ratio[order][np.searchsorted(np.cumsum(weight[order]), 0.5 * weight.sum())])
     sigma = max(radius * per_unit, 1e-3)
     # the blur removes what a coarser texture lacks: shrink it to ~3 texels per sigma first (uv lookups
     # are relative, so the smaller texture maps alike) and a wide blur stays cheap on a large texture
